@@ -1,0 +1,5 @@
+import sys
+
+from gatedepth.cli import main
+
+sys.exit(main())

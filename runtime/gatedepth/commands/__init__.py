@@ -1,0 +1,1 @@
+"""Sub-commands of the `gatedepth` CLI (see gatedepth.cli.COMMANDS)."""
