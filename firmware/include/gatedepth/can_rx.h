@@ -1,0 +1,111 @@
+/*
+ * The pure, table-driven CAN receive path of gatedd (no I/O, no clock: the
+ * caller passes each frame and its local monotonic reception time).
+ *
+ *   TimeSync 0x080      -> the CanTSyn time slave (gd_canrx_sync_state/vehicle_time)
+ *   VehicleState 0x300  -> speed, standstill, last-seen time (CAN-timeout interlock)
+ *   GateTiming 0x200,
+ *   GatePulse 0x201     -> SecOC-verified, staged per slice; reply: ack
+ *   ConfigCommit 0x202  -> SecOC-verified; if timing AND pulse of all three slices
+ *                          were staged since the last commit: a COMMIT event with
+ *                          the whole struct gd_gate_config (the staging is then
+ *                          cleared either way); otherwise a NACK (malformed)
+ *   ModeCommand 0x203   -> SecOC-verified; Mode 0..2 gives a MODE event
+ * Anything wrong is counted (gd_canrx_count) and never changes state; for the
+ * four authenticated ids a NACK reply is due (wrong DLC: malformed, bad MAC:
+ * authentication, stale freshness: replay, slice 3 / Mode > 2: out_of_range).
+ * Unknown ids are ignored and counted. Range/safety checking of a committed
+ * configuration is the caller's (sequencer + laser safety): for COMMIT and MODE
+ * events ev->reply is pre-filled with result GD_ACK_OK; set result/detail and
+ * send it with gd_cantx_pack_ack() + gd_cansock_write().
+ */
+#ifndef GATEDEPTH_CAN_RX_H
+#define GATEDEPTH_CAN_RX_H
+
+#include <stdint.h>
+
+#include "gatedepth/can_tx.h"
+#include "gatedepth/gate_config.h"
+#include "gatedepth/timesync.h"
+
+enum gd_canrx_event_type {
+	GD_CANRX_EV_NONE = 0, /* nothing to do (time sync, vehicle state, ignored frame) */
+	GD_CANRX_EV_REPLY,    /* send ev->reply as is (stage ack or a NACK) */
+	GD_CANRX_EV_COMMIT,   /* validate ev->config, apply at a frame-set boundary, reply */
+	GD_CANRX_EV_MODE,     /* apply ev->mode, reply */
+};
+
+/* ModeCommand.Mode (DBC VAL_). */
+enum gd_can_mode {
+	GD_MODE_STANDBY = 0,
+	GD_MODE_RUN = 1,
+	GD_MODE_LASER_INHIBIT = 2,
+};
+
+struct gd_canrx_event {
+	enum gd_canrx_event_type type;
+	struct gd_config_ack reply;   /* REPLY: final; COMMIT/MODE: result GD_ACK_OK pre-filled */
+	struct gd_gate_config config; /* COMMIT only */
+	enum gd_can_mode mode;        /* MODE only */
+	uint64_t freshness;           /* full freshness value of an accepted SecOC frame */
+};
+
+/* Counters, one per outcome. */
+enum gd_canrx_counter {
+	GD_CANRX_FRAMES = 0,     /* every frame handled */
+	GD_CANRX_UNKNOWN_ID,     /* ignored */
+	GD_CANRX_BAD_DLC,        /* any known id */
+	GD_CANRX_TSYN_OK,        /* SYNC or FUP accepted */
+	GD_CANRX_TSYN_BAD_CRC,
+	GD_CANRX_TSYN_REJECTED,  /* other time-sync checks (gd_timesync_count has detail) */
+	GD_CANRX_VEHICLE_OK,
+	GD_CANRX_AUTH_FAIL,
+	GD_CANRX_REPLAY,
+	GD_CANRX_OUT_OF_RANGE,   /* authenticated, but slice 3 or Mode > 2 */
+	GD_CANRX_INCOMPLETE,     /* ConfigCommit without a complete staging */
+	GD_CANRX_STAGED,
+	GD_CANRX_COMMITS,
+	GD_CANRX_MODES,
+	GD_CANRX_COUNTER_COUNT
+};
+
+struct gd_canrx_params {
+	uint8_t key[16];                  /* SecOC AES-128 key (gd_secoc_key_load) */
+	struct gd_timesync_params tsyn;   /* gd_timesync_params_default() then adjust */
+};
+
+struct gd_vehicle_state {
+	int valid;              /* a VehicleState frame was received */
+	uint32_t speed_centi_kph; /* SpeedKph * 100 (raw DBC value) */
+	uint8_t standstill;
+	uint8_t alive_counter;
+	uint64_t last_mono_ns;  /* reception time of the last one */
+};
+
+struct gd_canrx;
+
+/* NULL on bad params / crypto failure / no memory (errno set). */
+struct gd_canrx *gd_canrx_new(const struct gd_canrx_params *p);
+void gd_canrx_free(struct gd_canrx *rx);
+
+/*
+ * Handle one received frame. Always fills *ev (type NONE if nothing is due)
+ * and returns ev->type. dlc > 8 is treated as a wrong DLC.
+ */
+enum gd_canrx_event_type gd_canrx_handle(struct gd_canrx *rx, uint32_t can_id, uint8_t dlc,
+					 const uint8_t data[8], uint64_t mono_ns,
+					 struct gd_canrx_event *ev);
+
+void gd_canrx_vehicle(const struct gd_canrx *rx, struct gd_vehicle_state *vs);
+enum gd_sync_state gd_canrx_sync_state(const struct gd_canrx *rx, uint64_t now_mono_ns);
+int gd_canrx_vehicle_time(const struct gd_canrx *rx, uint64_t mono_ns, uint64_t *vehicle_ns);
+const struct gd_timesync *gd_canrx_timesync(const struct gd_canrx *rx);
+
+/* Last accepted SecOC freshness of a message id (e.g. to persist / restore). */
+uint64_t gd_canrx_freshness(const struct gd_canrx *rx, uint32_t can_id);
+int gd_canrx_set_freshness(struct gd_canrx *rx, uint32_t can_id, uint64_t fv);
+
+uint64_t gd_canrx_count(const struct gd_canrx *rx, enum gd_canrx_counter c);
+const char *gd_canrx_counter_name(enum gd_canrx_counter c);
+
+#endif /* GATEDEPTH_CAN_RX_H */
