@@ -101,6 +101,9 @@ enum gd_sync_state gd_canrx_sync_state(const struct gd_canrx *rx, uint64_t now_m
 int gd_canrx_vehicle_time(const struct gd_canrx *rx, uint64_t mono_ns, uint64_t *vehicle_ns);
 const struct gd_timesync *gd_canrx_timesync(const struct gd_canrx *rx);
 
+/* Config id put in replies that are not to a ConfigCommit (the active one; initially 0). */
+void gd_canrx_set_active_config_id(struct gd_canrx *rx, uint16_t config_id);
+
 /* Last accepted SecOC freshness of a message id (e.g. to persist / restore). */
 uint64_t gd_canrx_freshness(const struct gd_canrx *rx, uint32_t can_id);
 int gd_canrx_set_freshness(struct gd_canrx *rx, uint32_t can_id, uint64_t fv);

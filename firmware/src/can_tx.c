@@ -1,0 +1,46 @@
+/* GatedStatus and ConfigAck packing through the DBC-generated codec. */
+#include "gatedepth/can_tx.h"
+
+#include <errno.h>
+#include <string.h>
+
+#include "gatedepth.h"
+
+int gd_cantx_pack_status(const struct gd_status *st, struct gd_can_frame *f)
+{
+	if (!st || !f || (unsigned)st->state > 7u || st->laser_on > 1u || st->sync_state > 3u) {
+		errno = EINVAL;
+		return -1;
+	}
+	struct gatedepth_gated_status_t m;
+	memset(&m, 0, sizeof(m));
+	m.state = (uint8_t)st->state;
+	m.laser_on = st->laser_on;
+	m.sync_state = st->sync_state;
+	m.fault_bits = st->fault_bits;
+	m.frame_set_counter = st->frame_set_counter & 0xFFFFFFu;
+	m.config_id = st->config_id;
+	memset(f, 0, sizeof(*f));
+	f->id = GATEDEPTH_GATED_STATUS_FRAME_ID;
+	f->dlc = GATEDEPTH_GATED_STATUS_LENGTH;
+	return gatedepth_gated_status_pack(f->data, &m, sizeof(f->data)) == GATEDEPTH_GATED_STATUS_LENGTH ? 0 : -1;
+}
+
+int gd_cantx_pack_ack(const struct gd_config_ack *ack, struct gd_can_frame *f)
+{
+	if (!ack || !f || ack->request_can_id > 0x7FFu) {
+		errno = EINVAL;
+		return -1;
+	}
+	struct gatedepth_config_ack_t m;
+	memset(&m, 0, sizeof(m));
+	m.request_can_id = ack->request_can_id;
+	m.result = ack->result;
+	m.config_id = ack->config_id;
+	m.freshness_trunc = ack->freshness_trunc;
+	m.detail = ack->detail;
+	memset(f, 0, sizeof(*f));
+	f->id = GATEDEPTH_CONFIG_ACK_FRAME_ID;
+	f->dlc = GATEDEPTH_CONFIG_ACK_LENGTH;
+	return gatedepth_config_ack_pack(f->data, &m, sizeof(f->data)) == GATEDEPTH_CONFIG_ACK_LENGTH ? 0 : -1;
+}
