@@ -1,0 +1,176 @@
+"""Datasets in the Gated2Depth / Gated2Gated layout on disk:
+
+    gated{0,1,2}_10bit/<id>.png          16-bit PNG holding 10-bit values (the gated slices)
+    gated_passive_10bit/<id>.png         the ambient exposure (laser off), optional
+    depth_compressed/<id>.npz            dense depth (simulated), key arr_0, float metres, 0 = none
+    depth_hdl64_gated_compressed/<id>.npz  sparse lidar depth, key arr_0, 0 = no point
+    splits/{train,val,test}_{day,night}.txt  one id per line
+
+Writes go to a temporary name in the same folder and are renamed, so an interrupted writer never
+leaves a half-written file under a real name. Reads fail with :class:`DatasetError` naming the file.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+SLICE_DIRS = ("gated0_10bit", "gated1_10bit", "gated2_10bit")
+AMBIENT_DIR = "gated_passive_10bit"
+DENSE_DIR = "depth_compressed"
+LIDAR_DIR = "depth_hdl64_gated_compressed"
+SPLITS_DIR = "splits"
+SPLIT_NAMES = tuple(f"{s}_{t}" for s in ("train", "val", "test") for t in ("day", "night"))
+MAX_VALUE = 1023
+
+
+class DatasetError(ValueError):
+    """A dataset file is missing, unreadable or malformed; the message names the file."""
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def _png_bytes(image: np.ndarray, what: str) -> bytes:
+    if image.dtype != np.uint16 or image.ndim != 2:
+        raise ValueError(f"{what}: expected a uint16 (H, W) image, got {image.dtype} {image.shape}")
+    if image.size and int(image.max()) > MAX_VALUE:
+        raise ValueError(f"{what}: values above {MAX_VALUE} are not 10-bit")
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise ValueError(f"{what}: PNG encoding failed")
+    return buf.tobytes()
+
+
+def _npz_bytes(depth: np.ndarray) -> bytes:
+    bio = io.BytesIO()
+    np.savez_compressed(bio, arr_0=np.asarray(depth, dtype=np.float32))
+    return bio.getvalue()
+
+
+class DatasetWriter:
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+
+    def write_sample(self, sample_id: str, exposures: np.ndarray, dense_depth: np.ndarray | None = None,
+                     lidar_depth: np.ndarray | None = None) -> None:
+        """``exposures``: uint16 (4, H, W) slices 0..2 then ambient, or (3, H, W) without ambient."""
+        if "/" in sample_id or not sample_id or sample_id.startswith("."):
+            raise ValueError(f"bad sample id {sample_id!r}")
+        if exposures.ndim != 3 or exposures.shape[0] not in (3, 4):
+            raise ValueError(f"{sample_id}: exposures must be (3 or 4, H, W), got {exposures.shape}")
+        # Encode everything first so that a bad array fails before anything is written.
+        files = [(self.root / d / f"{sample_id}.png", _png_bytes(exposures[i], f"{sample_id} {d}"))
+                 for i, d in enumerate(SLICE_DIRS)]
+        if exposures.shape[0] == 4:
+            files.append((self.root / AMBIENT_DIR / f"{sample_id}.png",
+                          _png_bytes(exposures[3], f"{sample_id} {AMBIENT_DIR}")))
+        for d, depth in ((DENSE_DIR, dense_depth), (LIDAR_DIR, lidar_depth)):
+            if depth is not None:
+                if depth.shape != exposures.shape[1:]:
+                    raise ValueError(f"{sample_id} {d}: depth {depth.shape} != image {exposures.shape[1:]}")
+                files.append((self.root / d / f"{sample_id}.npz", _npz_bytes(depth)))
+        for path, data in files:
+            _atomic_write(path, data)
+
+    def write_splits(self, splits: dict[str, list[str]]) -> None:
+        for name, ids in splits.items():
+            stem = name[:-4] if name.endswith(".txt") else name
+            _atomic_write(self.root / SPLITS_DIR / f"{stem}.txt", "".join(f"{i}\n" for i in ids).encode())
+
+
+def read_png10(path: Path, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """A 16-bit PNG of 10-bit values, checked; ``shape`` (H, W) if the size must match."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing")
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise DatasetError(f"{path}: unreadable image")
+    if img.ndim != 2:
+        raise DatasetError(f"{path}: expected a single-channel image, got shape {img.shape}")
+    if img.dtype != np.uint16:
+        raise DatasetError(f"{path}: wrong bit depth ({img.dtype}), expected 16-bit PNG of 10-bit values")
+    if shape is not None and img.shape != tuple(shape):
+        raise DatasetError(f"{path}: wrong size {img.shape[1]}x{img.shape[0]}, "
+                           f"expected {shape[1]}x{shape[0]}")
+    if img.size and int(img.max()) > MAX_VALUE:
+        raise DatasetError(f"{path}: values up to {int(img.max())}, expected 10-bit (<= {MAX_VALUE})")
+    return img
+
+
+def read_depth_npz(path: Path, shape: tuple[int, int] | None = None) -> np.ndarray:
+    path = Path(path)
+    try:
+        with np.load(path) as z:
+            if "arr_0" not in z:
+                raise DatasetError(f"{path}: no array arr_0 (keys {list(z.keys())})")
+            depth = np.asarray(z["arr_0"], dtype=np.float32)
+    except DatasetError:
+        raise
+    except Exception as exc:
+        raise DatasetError(f"{path}: unreadable depth ({exc})") from exc
+    if depth.ndim != 2 or (shape is not None and depth.shape != tuple(shape)):
+        raise DatasetError(f"{path}: depth of shape {depth.shape}, expected {shape or '(H, W)'}")
+    return np.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+class Dataset:
+    def __init__(self, root: Path, shape: tuple[int, int] | None = None) -> None:
+        """``shape`` (H, W): required image size; None = whatever slice 0 has."""
+        self.root = Path(root)
+        self.shape = shape
+        if not self.root.is_dir():
+            raise DatasetError(f"{self.root}: dataset folder missing")
+
+    def ids(self) -> list[str]:
+        return sorted(p.stem for p in (self.root / SLICE_DIRS[0]).glob("*.png"))
+
+    def read_slices(self, sample_id: str) -> np.ndarray:
+        first = read_png10(self.root / SLICE_DIRS[0] / f"{sample_id}.png", self.shape)
+        rest = [read_png10(self.root / d / f"{sample_id}.png", first.shape) for d in SLICE_DIRS[1:]]
+        return np.stack([first, *rest])
+
+    def read_ambient(self, sample_id: str) -> np.ndarray | None:
+        path = self.root / AMBIENT_DIR / f"{sample_id}.png"
+        return read_png10(path, self.shape) if path.exists() else None
+
+    def _depth(self, folder: str, sample_id: str) -> np.ndarray | None:
+        path = self.root / folder / f"{sample_id}.npz"
+        return read_depth_npz(path, self.shape) if path.exists() else None
+
+    def read_dense(self, sample_id: str) -> np.ndarray | None:
+        return self._depth(DENSE_DIR, sample_id)
+
+    def read_lidar(self, sample_id: str) -> np.ndarray | None:
+        return self._depth(LIDAR_DIR, sample_id)
+
+    def split_path(self, path_or_name: str | Path) -> Path:
+        p = Path(path_or_name)
+        if p.is_file():
+            return p
+        stem = p.name[:-4] if p.name.endswith(".txt") else p.name
+        candidate = self.root / SPLITS_DIR / f"{stem}.txt"
+        if candidate.is_file():
+            return candidate
+        raise DatasetError(f"{path_or_name}: split file missing (also looked for {candidate})")
+
+    def read_split(self, path_or_name: str | Path) -> list[str]:
+        path = self.split_path(path_or_name)
+        try:
+            ids = [line.strip() for line in path.read_text().splitlines()]
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DatasetError(f"{path}: unreadable split ({exc})") from exc
+        ids = [i for i in ids if i and not i.startswith("#")]
+        if not ids:
+            raise DatasetError(f"{path}: empty split")
+        return ids
