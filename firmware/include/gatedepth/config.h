@@ -1,0 +1,64 @@
+/*
+ * gatedd configuration: defaults compiled in, then hw/ecu/gatedd.conf
+ * ("key = value" lines under "[section]" headers, '#' comments), then command
+ * line flags (--set section.key=value and the short flags of gatedd --help).
+ * Every error names the file, line and key.
+ */
+#ifndef GATEDEPTH_CONFIG_H
+#define GATEDEPTH_CONFIG_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+
+#include "gatedepth/gate_config.h"
+#include "gatedepth/interlock.h"
+#include "gatedepth/laser_safety.h"
+#include "gatedepth/sequencer.h"
+
+#define GD_CONFIG_STR 256
+
+struct gd_daemon_config {
+	/* [can] */
+	char can_interface[GD_CONFIG_STR]; /* "none" = no CAN (host mode) */
+	char key_file[GD_CONFIG_STR];
+	uint64_t fup_timeout_ns, sync_lost_ns;
+	unsigned time_domain;
+	/* [gpio] */
+	char gpio_chip[GD_CONFIG_STR]; /* "none" = in-process fake lines */
+	char gpio_line[3][GD_CONFIG_STR]; /* laser_enable, trigger, illuminator_fault */
+	/* [timing] */
+	struct gd_timing_limits timing;
+	uint64_t heartbeat_ns;
+	/* [safety] */
+	struct gd_safety_limits safety;
+	/* [interlock] */
+	struct gd_interlock_limits interlock;
+	uint64_t monitor_period_ns;
+	/* [ring] */
+	char ring[GD_CONFIG_STR];
+	/* [camera] */
+	char camera_backend[GD_CONFIG_STR]; /* sim | v4l2 | none */
+	char camera_control[GD_CONFIG_STR];
+	char camera_pixels[GD_CONFIG_STR];
+	uint64_t camera_timeout_ns; /* start handshake */
+	/* [gates] the default configuration */
+	struct gd_gate_config gates;
+	/* [daemon] */
+	int autorun;            /* start in run mode without a mode command (host/demo only) */
+	uint64_t max_frame_sets; /* exit after this many (0 = forever; tests) */
+};
+
+void gd_config_defaults(struct gd_daemon_config *c);
+/* 0, or -1 with "file:line: key: problem" in err. */
+int gd_config_load(struct gd_daemon_config *c, const char *path, char *err, size_t errlen);
+/* Parse a whole text (for tests); name is used in messages. */
+int gd_config_parse(struct gd_daemon_config *c, const char *text, const char *name, char *err, size_t errlen);
+/* One "section.key" = value. 0, or -1 with "key: problem" in err. */
+int gd_config_set(struct gd_daemon_config *c, const char *key, const char *value, char *err, size_t errlen);
+/* Cross-field checks (limits usable, default gates valid). */
+int gd_config_validate(const struct gd_daemon_config *c, char *err, size_t errlen);
+/* Print every key with its value in gatedd.conf syntax. */
+void gd_config_dump(const struct gd_daemon_config *c, FILE *out);
+
+#endif /* GATEDEPTH_CONFIG_H */
