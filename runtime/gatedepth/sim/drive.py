@@ -1,0 +1,109 @@
+"""A drive: the ego camera moving down a procedural street; ``scene_at(t)`` is one frame."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gatedepth.sim.camera import Camera
+from gatedepth.sim.randomize import Jitter, frame_jitter
+from gatedepth.sim.raster import cast
+from gatedepth.sim.scene import Material, Scene
+from gatedepth.sim.shade import shade
+from gatedepth.sim.shadow import DEFAULT_OFFSET_M, illuminated
+from gatedepth.sim.weather import fog_attenuation
+from gatedepth.sim.world import LANE_X_M, World
+
+CAMERA_HEIGHT_M = 1.6
+FAR_M = 200.0
+# Ambient light in DN per exposure on a white, sky-facing surface at nominal gain.
+NIGHT_AMBIENT_DN = (30.0, 170.0)
+DAY_AMBIENT_DN = (250.0, 650.0)
+
+
+class Drive:
+    """The ego vehicle driving down the street of ``seed``.
+
+    night: ambient level of night (street lamps, lit windows, head lights) or day.
+    fog: extinction coefficient in 1/m (0 = clear; 0.03 ~ 100 m visibility).
+    scale / size: render at a lower resolution (same rays as the 1280x720 camera).
+    randomize: per-frame domain randomisation of albedo, ambient and retro-reflectors.
+    """
+
+    def __init__(self, seed: int, night: bool = True, fog: float = 0.0, speed_mps: float = 10.0,
+                 scale: float = 1.0, size: tuple[int, int] | None = None, camera: Camera | None = None,
+                 illuminator_offset: tuple[float, float, float] = DEFAULT_OFFSET_M, shadows: bool = True,
+                 randomize: bool = True, far_m: float = FAR_M) -> None:
+        if fog < 0:
+            raise ValueError(f"fog extinction must be >= 0, got {fog}")
+        self.seed = int(seed)
+        self.night = bool(night)
+        self.fog = float(fog)
+        self.speed = float(speed_mps)
+        cam = camera or Camera()
+        if size is not None:
+            cam = cam.sized(*size)
+        elif scale != 1.0:
+            cam = cam.scaled(scale)
+        self.camera = cam
+        self.offset = illuminator_offset
+        self.shadows = shadows
+        self.randomize = randomize
+        self.far = far_m
+        rng = np.random.default_rng([self.seed, 21])
+        lo, hi = NIGHT_AMBIENT_DN if self.night else DAY_AMBIENT_DN
+        self.ambient_dn = float(rng.uniform(lo, hi))
+        self._phase = float(rng.uniform(0, 2 * math.pi))
+        self.world = World(self.seed, self.night)
+
+    def origin_at(self, t: float) -> tuple[float, float, float]:
+        x = LANE_X_M + 0.25 * math.sin(0.3 * t + self._phase)  # wandering inside the lane
+        y = CAMERA_HEIGHT_M + 0.01 * math.sin(9.0 * t)  # suspension
+        return (x, y, self.speed * t)
+
+    def jitter_at(self, t: float) -> Jitter:
+        return frame_jitter(self.seed, t, enabled=self.randomize)
+
+    def scene_at(self, t: float) -> Scene:
+        cam = self.camera
+        origin = self.origin_at(t)
+        prims = self.world.primitives(origin[2], t, self.far)
+        hits = cast(prims, cam, origin, self.far)
+        sh = shade(hits, prims, cam, origin)
+        sky = hits.index < 0
+        depth = np.where(sky, 0.0, hits.depth).astype(np.float32)
+        lit = illuminated(prims, cam, origin, self.offset, hits.index, sh.x, sh.y, sh.z, self.far) \
+            if self.shadows else ~sky
+        j = self.jitter_at(t)
+        albedo_tex = sh.albedo * np.float32(j.albedo_scale)
+        # Effective laser reflectance: Lambertian at the incidence angle, retro-reflectors return
+        # much more, and nothing where the illuminator cannot see the point.
+        refl = albedo_tex * (sh.cosine + sh.retro * np.float32(j.retro_scale))
+        refl = np.where(lit, refl, np.float32(0.0)).astype(np.float32)
+        amb_level = np.float32(self.ambient_dn * j.ambient_scale)
+        # Sky: brighter towards the horizon. Surfaces: diffuse sky light, x2 for the hemisphere.
+        elev = np.maximum(cam.ray_y, 0.0).astype(np.float32)[:, None]
+        sky_dn = amb_level * (0.75 + 0.5 * np.exp(-elev / 0.08))
+        ambient = np.where(sky, sky_dn, amb_level * 2.0 * albedo_tex * sh.sky_view)
+        if self.night:
+            ambient = ambient + sh.emission * np.float32(j.ambient_scale)
+            lit_windows = (sh.material == Material.WINDOW) & (_cell_hash(sh.x + sh.z, sh.y) < 0.15)
+            ambient = np.where(lit_windows, ambient + np.float32(120.0), ambient)
+        att = None
+        if self.fog > 0:
+            att = fog_attenuation(depth * cam.ray_norm, self.fog)
+            # Ambient light is scattered too: objects fade into a veil of sky light.
+            ambient = ambient * att + sky_dn * (1.0 - att) * np.where(sky, 0.0, 1.0)
+        return Scene(depth=depth, albedo=refl, ambient=ambient.astype(np.float32), material=sh.material,
+                     lit=lit, camera=cam, origin=origin, t=t, night=self.night, fog=self.fog,
+                     attenuation=att, meta={"seed": self.seed, "jitter": j, "ambient_dn": float(amb_level),
+                                            "primitives": len(prims)})
+
+
+def _cell_hash(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cheap per-window pseudo-random value in [0, 1) from facade coordinates."""
+    ia = np.floor(a / 2.8).astype(np.int64)
+    ib = np.floor(b / 3.1).astype(np.int64)
+    h = (ia * 73856093) ^ (ib * 19349663)
+    return ((h ^ (h >> 7)) & 1023).astype(np.float32) / 1024.0

@@ -1,0 +1,61 @@
+"""A scene through the gated camera: three slices plus the ambient exposure for any gates."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import lru_cache
+
+import numpy as np
+
+from gatedepth.gates import GateConfig, delay_to_range_m
+from gatedepth.measurement import SensorModel, default_sensor, render_exposures
+from gatedepth.profiles import Profiles, profiles_for
+from gatedepth.sim.randomize import NOMINAL, Jitter
+from gatedepth.sim.scene import Scene
+from gatedepth.sim.weather import backscatter
+
+
+@lru_cache(maxsize=16)
+def _profiles(gates: GateConfig) -> Profiles:
+    return profiles_for(gates)
+
+
+@lru_cache(maxsize=1)
+def _sensor() -> SensorModel:
+    return default_sensor()
+
+
+def jittered_sensor(sensor: SensorModel, j: Jitter) -> SensorModel:
+    """Dark level offset and noise scale of a randomised frame (Poisson std ~ sqrt(gain))."""
+    dark = tuple(float(d) + j.dark_offset_dn for d in sensor.dark_levels)
+    return replace(sensor, dark_levels=dark, gain=sensor.gain * j.noise_scale**2,  # type: ignore[arg-type]
+                   read_noise_dn=sensor.read_noise_dn * j.noise_scale)
+
+
+def render_frame_set(scene: Scene, gates: GateConfig, rng: np.random.Generator | None,
+                     sensor: SensorModel | None = None, jitter: Jitter | None = None) -> np.ndarray:
+    """uint16 (4, H, W): slices 0..2 then ambient, 10-bit, through the measurement model.
+
+    ``rng`` None renders the noiseless mean. ``jitter`` (default: the scene's own, see
+    Drive(randomize=...)) applies gain, dark, noise and trigger-delay randomisation. A common
+    trigger delay shift s moves all profiles: C_i'(r) = C_i(r - s) (r - s)^2 / r^2, rendered as
+    depth r - s with the albedo rescaled, so the calibrated tables are reused.
+    """
+    j = jitter if jitter is not None else scene.meta.get("jitter", NOMINAL)
+    base = sensor if sensor is not None else _sensor()
+    sens = jittered_sensor(base, j) if j is not NOMINAL else base
+    profiles = _profiles(gates)
+    depth = scene.depth
+    albedo = scene.albedo * np.float32(j.gain)
+    shift = delay_to_range_m(float(np.mean(j.delay_jitter_ns)))
+    if shift != 0.0:
+        hit = depth > 0
+        shifted = np.where(hit, np.maximum(depth - shift, 0.05), 0.0).astype(np.float32)
+        albedo = albedo * np.where(hit, (shifted / np.where(hit, depth, 1.0)) ** 2, 0.0).astype(np.float32)
+        depth = shifted
+    bs = None
+    if scene.fog > 0:
+        rng_m = scene.depth * scene.camera.ray_norm  # type: ignore[attr-defined]
+        bs = backscatter(rng_m, profiles, scene.fog) * np.float32(sens.albedo_scale * j.gain)
+    return render_exposures(depth, albedo, scene.ambient, profiles, sens, rng,
+                            attenuation=scene.attenuation, backscatter=bs)

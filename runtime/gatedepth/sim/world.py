@@ -1,0 +1,241 @@
+"""Procedural urban street, generated lazily in 40 m segments along +Z, deterministic per seed.
+
+Layout across the road (X, metres): ego lane 0..3.5 (ego at 1.75), parking lane 3.5..6,
+kerb + sidewalk 6..6+w, then lawn, hedges and building blocks; mirrored on the left with
+oncoming traffic at X = -1.75. Each segment's content comes from its own RNG stream
+(seed, segment), so any stretch of road can be generated without generating the rest.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from gatedepth.sim.scene import Box, Cylinder, Disc, Ground, Material, Primitive, Sphere, Surface
+
+SEGMENT_M = 40.0
+ROAD_HALF_M = 6.0
+LANE_X_M = 1.75
+PARK_X_M = 4.75
+KERB_H_M = 0.12
+
+
+@dataclass(frozen=True)
+class StreetStyle:
+    """Per-drive choices (the drive's look); jittered for domain randomisation."""
+
+    sidewalk_w: float
+    road_albedo: float
+    sidewalk_albedo: float
+    lawn_albedo: float
+    building_density: float
+    tree_density: float
+    parked_density: float
+    pedestrian_density: float
+    sign_density: float
+    oncoming_per_segment: float
+    lead_cars: int
+
+
+def street_style(rng: np.random.Generator) -> StreetStyle:
+    return StreetStyle(
+        sidewalk_w=float(rng.uniform(2.5, 4.0)),
+        road_albedo=float(rng.uniform(0.10, 0.22)),
+        sidewalk_albedo=float(rng.uniform(0.18, 0.35)),
+        lawn_albedo=float(rng.uniform(0.25, 0.55)),  # vegetation is bright in the NIR
+        building_density=float(rng.uniform(0.6, 1.0)),
+        tree_density=float(rng.uniform(0.2, 1.0)),
+        parked_density=float(rng.uniform(0.2, 0.9)),
+        pedestrian_density=float(rng.uniform(0.2, 1.0)),
+        sign_density=float(rng.uniform(0.3, 1.0)),
+        oncoming_per_segment=float(rng.uniform(0.1, 0.6)),
+        lead_cars=int(rng.integers(0, 3)),
+    )
+
+
+def _surf(material: Material, albedo: float, rng: np.random.Generator, **kw: float) -> Surface:
+    return Surface(material, float(albedo), seed=int(rng.integers(1 << 30)), **kw)  # type: ignore[arg-type]
+
+
+def car(x: float, z0: float, facing: int, rng: np.random.Generator, lights_on: bool) -> list[Primitive]:
+    """A car whose rear (facing=+1, driving away) or front (facing=-1) faces the ego camera."""
+    length = float(rng.uniform(3.9, 4.9))
+    width = float(rng.uniform(1.7, 1.9))
+    roof = float(rng.uniform(1.4, 1.6))
+    paint = _surf(Material.CAR, rng.choice([0.05, 0.15, 0.3, 0.5, 0.7]) * rng.uniform(0.8, 1.2), rng)
+    glass = _surf(Material.CAR_GLASS, rng.uniform(0.04, 0.1), rng, texture=0.05)
+    dark = _surf(Material.CAR, 0.03, rng, texture=0.05)
+    hw = width / 2
+    z1 = z0 + length
+    prims: list[Primitive] = [
+        Box((x - hw, 0.32, z0), (x + hw, 0.95, z1), paint),
+        Box((x - hw + 0.12, 0.95, z0 + 0.22 * length), (x + hw - 0.12, roof, z0 + 0.78 * length), glass),
+        Box((x - hw + 0.05, 0.0, z0 + 0.35), (x + hw - 0.05, 0.32, z1 - 0.35), dark),
+    ]
+    # Lights, plate: on the face the camera sees (z0); retro-reflective plates and reflectors.
+    zf = z0 - 0.02
+    lamp = _surf(Material.LAMP, 0.6, rng, retro=3.0 if facing > 0 else 1.0,
+                 emission=(450.0 if lights_on else 0.0) * (0.5 if facing > 0 else 1.0), texture=0.05)
+    for sx in (-1, 1):
+        lx = x + sx * (hw - 0.22)
+        prims.append(Box((lx - 0.16, 0.7, zf), (lx + 0.16, 0.84, z0), lamp))
+    plate = _surf(Material.SIGN, 0.7, rng, retro=8.0, texture=0.05)
+    prims.append(Box((x - 0.26, 0.42, zf), (x + 0.26, 0.53, z0), plate))
+    return prims
+
+
+def pedestrian(x: float, z: float, rng: np.random.Generator) -> list[Primitive]:
+    h = float(rng.uniform(1.55, 1.9))
+    r = float(rng.uniform(0.18, 0.26))
+    cloth = _surf(Material.PEDESTRIAN, rng.uniform(0.08, 0.6), rng, texture=0.1)
+    skin = _surf(Material.PEDESTRIAN, rng.uniform(0.3, 0.5), rng, texture=0.05)
+    return [Cylinder(x, z, r, KERB_H_M, KERB_H_M + h * 0.87, cloth),
+            Sphere((x, KERB_H_M + h * 0.93, z), 0.11, skin)]
+
+
+def tree(x: float, z: float, rng: np.random.Generator) -> list[Primitive]:
+    trunk_h = float(rng.uniform(2.2, 3.5))
+    crown = float(rng.uniform(1.2, 2.8))
+    bark = _surf(Material.VEGETATION, rng.uniform(0.15, 0.3), rng, texture=0.25)
+    leaves = _surf(Material.VEGETATION, rng.uniform(0.3, 0.6), rng, texture=0.5)
+    return [Cylinder(x, z, float(rng.uniform(0.1, 0.2)), 0.0, trunk_h + crown, bark),
+            Sphere((x, trunk_h + crown * 0.9, z), crown, leaves)]
+
+
+def pole(x: float, z: float, side: int, rng: np.random.Generator, night: bool, sign: bool) -> list[Primitive]:
+    h = float(rng.uniform(6.5, 9.0))
+    metal = _surf(Material.POLE, rng.uniform(0.2, 0.45), rng, texture=0.05)
+    prims: list[Primitive] = [Cylinder(x, z, float(rng.uniform(0.07, 0.12)), 0.0, h, metal)]
+    arm = 1.8
+    ax = x - side * arm
+    head = _surf(Material.LAMP, 0.5, rng, emission=300.0 if night else 0.0, texture=0.05)
+    prims.append(Box((min(x, ax) - 0.1, h - 0.2, z - 0.15), (max(x, ax) + 0.1, h, z + 0.15), head))
+    if sign:
+        sheet = _surf(Material.SIGN, rng.uniform(0.6, 0.9), rng, retro=float(rng.uniform(6.0, 15.0)),
+                      texture=0.05)
+        y = float(rng.uniform(2.2, 3.0))
+        r = float(rng.uniform(0.3, 0.45))
+        if rng.random() < 0.5:
+            prims.append(Disc((x, y, z - 0.15), r, sheet))
+        else:
+            prims.append(Box((x - r, y - r, z - 0.17), (x + r, y + r, z - 0.14), sheet))
+    return prims
+
+
+def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night: bool) -> list[Primitive]:
+    """Static content of one side (side=+1 right, -1 left) of segment s."""
+    z_lo = s * SEGMENT_M
+    z_hi = z_lo + SEGMENT_M
+    out: list[Primitive] = []
+    kerb = ROAD_HALF_M
+    walk_out = kerb + style.sidewalk_w
+
+    def xs(a: float, b: float) -> tuple[float, float]:
+        return (a, b) if side > 0 else (-b, -a)
+
+    x0, x1 = xs(kerb, walk_out)
+    out.append(Box((x0, -0.3, z_lo), (x1, KERB_H_M, z_hi),
+                   _surf(Material.SIDEWALK, style.sidewalk_albedo, rng, texture=0.2)))
+    # Building blocks with gaps; facades set back from the sidewalk.
+    z = z_lo + float(rng.uniform(-5.0, 5.0))
+    while z < z_hi:
+        length = float(rng.uniform(10.0, 35.0))
+        if rng.random() < style.building_density:
+            setback = float(rng.uniform(0.0, 4.0))
+            depth = float(rng.uniform(8.0, 20.0))
+            height = float(rng.uniform(6.0, 25.0))
+            bx0, bx1 = xs(walk_out + setback, walk_out + setback + depth)
+            wall = _surf(Material.BUILDING, rng.uniform(0.15, 0.6), rng, texture=0.12)
+            out.append(Box((bx0, 0.0, z), (bx1, height, z + length), wall))
+            if setback > 1.0 and rng.random() < 0.5:
+                hx0, hx1 = xs(walk_out + 0.2, walk_out + 0.2 + min(1.0, setback - 0.3))
+                out.append(Box((hx0, 0.0, z), (hx1, float(rng.uniform(0.6, 1.4)), z + length),
+                               _surf(Material.VEGETATION, rng.uniform(0.3, 0.6), rng, texture=0.5)))
+        z += length + float(rng.uniform(0.0, 10.0))
+    # Street trees on the sidewalk's outer half.
+    for _ in range(rng.poisson(3.0 * style.tree_density)):
+        out += tree(side * (walk_out - 0.8), float(rng.uniform(z_lo, z_hi)), rng)
+    # Street lamp (and maybe a sign on it) near the kerb.
+    if rng.random() < 0.8:
+        out += pole(side * (kerb + 0.5), float(rng.uniform(z_lo, z_hi)), side, rng, night,
+                    sign=rng.random() < style.sign_density)
+    if rng.random() < 0.5 * style.sign_density:  # a plain sign post
+        sheet = _surf(Material.SIGN, rng.uniform(0.6, 0.9), rng, retro=float(rng.uniform(6.0, 15.0)))
+        zz = float(rng.uniform(z_lo, z_hi))
+        xx = side * (kerb + 0.4)
+        out += [Cylinder(xx, zz, 0.04, 0.0, 2.6, _surf(Material.POLE, 0.3, rng)),
+                Box((xx - 0.35, 2.0, zz - 0.08), (xx + 0.35, 2.6, zz - 0.05), sheet)]
+    # Parked cars in the parking lane, facing their lane's direction.
+    z = z_lo + float(rng.uniform(0.0, 6.0))
+    while z < z_hi - 4.0:
+        if rng.random() < style.parked_density:
+            out += car(side * PARK_X_M, z, side, rng, lights_on=False)
+        z += float(rng.uniform(5.5, 9.0))
+    # Pedestrians on the sidewalk.
+    for _ in range(rng.poisson(2.0 * style.pedestrian_density)):
+        px = side * float(rng.uniform(kerb + 0.5, walk_out - 0.3))
+        out += pedestrian(px, float(rng.uniform(z_lo, z_hi)), rng)
+    return out
+
+
+class World:
+    """The street of one drive: static segments plus traffic that moves with time."""
+
+    def __init__(self, seed: int, night: bool, style: StreetStyle | None = None) -> None:
+        self.seed = int(seed)
+        self.night = night
+        self.style = style or street_style(np.random.default_rng([self.seed, 7]))
+        self.ground: list[Primitive] = [
+            Ground(0.0, -ROAD_HALF_M, ROAD_HALF_M,
+                   Surface(Material.ROAD, self.style.road_albedo, texture=0.25, seed=self.seed)),
+            Ground(KERB_H_M, -1e4, -ROAD_HALF_M - self.style.sidewalk_w,
+                   Surface(Material.GROUND, self.style.lawn_albedo, texture=0.4, seed=self.seed + 1)),
+            Ground(KERB_H_M, ROAD_HALF_M + self.style.sidewalk_w, 1e4,
+                   Surface(Material.GROUND, self.style.lawn_albedo, texture=0.4, seed=self.seed + 2)),
+        ]
+
+    def _rng(self, s: int, stream: int) -> np.random.Generator:
+        return np.random.default_rng([self.seed, stream, s + 100_000])
+
+    @lru_cache(maxsize=64)  # noqa: B019 - a World lives as long as its drive
+    def segment(self, s: int) -> tuple[Primitive, ...]:
+        rng = self._rng(s, 1)
+        prims = _side(s, +1, self.style, rng, self.night) + _side(s, -1, self.style, rng, self.night)
+        # Zebra crossing now and then: painted boxes 3 mm proud of the road.
+        if rng.random() < 0.25:
+            zc = s * SEGMENT_M + float(rng.uniform(5.0, 30.0))
+            paint = _surf(Material.MARKING, rng.uniform(0.5, 0.7), rng, retro=0.5, texture=0.1)
+            for x in np.arange(-ROAD_HALF_M + 0.5, ROAD_HALF_M - 0.5, 1.0):
+                prims.append(Box((float(x), -0.01, zc), (float(x) + 0.5, 0.003, zc + 4.0), paint))
+        return tuple(prims)
+
+    def oncoming(self, s: int) -> list[tuple[float, float, int]]:
+        """(z at t=0, speed, car seed) of oncoming cars spawned in segment s."""
+        rng = self._rng(s, 2)
+        n = rng.poisson(self.style.oncoming_per_segment)
+        return [(s * SEGMENT_M + float(rng.uniform(0, SEGMENT_M)), float(rng.uniform(6.0, 14.0)),
+                 int(rng.integers(1 << 30))) for _ in range(n)]
+
+    def primitives(self, z_ego: float, t: float, far: float) -> list[Primitive]:
+        """Everything that can be seen from z_ego at time t within ``far`` metres."""
+        s0 = int(np.floor((z_ego - 5.0) / SEGMENT_M))
+        s1 = int(np.floor((z_ego + far) / SEGMENT_M))
+        prims: list[Primitive] = list(self.ground)
+        for s in range(s0, s1 + 1):
+            prims += self.segment(s)
+        # Oncoming traffic: spawned at z0 and driving towards -Z; scan the segments that can
+        # hold a car that is now in view (speeds are bounded by 14 m/s).
+        for s in range(s0, int(np.floor((z_ego + far + 14.0 * t) / SEGMENT_M)) + 1):
+            for z0, v, cseed in self.oncoming(s):
+                z = z0 - v * t
+                if z_ego + 2.0 < z < z_ego + far:
+                    prims += car(-LANE_X_M, z, -1, np.random.default_rng(cseed), lights_on=self.night)
+        # Lead cars in the ego lane keep their distance (the ego follows them).
+        rng = self._rng(0, 3)
+        for i in range(self.style.lead_cars):
+            gap = float(rng.uniform(10.0, 60.0)) * (i + 1)
+            prims += car(LANE_X_M, z_ego + gap, +1, np.random.default_rng([self.seed, 4, i]),
+                         lights_on=self.night)
+        return prims
