@@ -1,0 +1,86 @@
+"""Depth decoders behind one interface, chosen by name (``gatedepth infer --method NAME``).
+
+``get_decoder("lsq")`` is per-pixel least squares over the profiles of the frame's gate settings;
+``get_decoder("model", model_path=...)`` is the INT8 Gated2Depth generator
+(:class:`gatedepth.model_runtime.ModelDecoder`, imported only when asked for).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from gatedepth.gates import GateConfig
+from gatedepth.lsq import LeastSquares
+from gatedepth.measurement import SensorModel, default_sensor
+from gatedepth.profiles import Profiles, profiles_for
+
+
+@runtime_checkable
+class Decoder(Protocol):
+    def decode(self, slices: np.ndarray, ambient: np.ndarray | None,
+               gates: GateConfig) -> tuple[np.ndarray, np.ndarray]:
+        """(depth float32 (H, W) metres, 0 = no estimate; valid bool (H, W)) for uint16 (3, H, W)."""
+        ...
+
+
+class DecoderUnavailable(RuntimeError):
+    """The named decoder cannot be built here (missing module or model file); message says why."""
+
+
+_LSQ_CACHE: dict[str, LeastSquares] = {}
+
+
+def least_squares_for(profiles: Profiles, r_min: float = 3.0, r_max: float = 150.0) -> LeastSquares:
+    """Tables take ~1 s to build: keep one solver per calibration id and range."""
+    key = f"{profiles.calibration_id}:{r_min}:{r_max}"
+    if key not in _LSQ_CACHE:
+        _LSQ_CACHE[key] = LeastSquares(profiles, r_min=r_min, r_max=r_max)
+    return _LSQ_CACHE[key]
+
+
+class LsqDecoder:
+    """Paper baseline: ambient and dark subtracted, per-pixel fit, validity max - min >= 55."""
+
+    def __init__(self, sensor: SensorModel | None = None, r_min: float = 3.0, r_max: float = 150.0,
+                 profiles: Profiles | None = None) -> None:
+        self.sensor = sensor if sensor is not None else default_sensor()
+        self.r_min, self.r_max = r_min, r_max
+        self.fixed_profiles = profiles
+
+    def solver(self, gates: GateConfig) -> LeastSquares:
+        profiles = self.fixed_profiles if self.fixed_profiles is not None else profiles_for(gates)
+        return least_squares_for(profiles, self.r_min, self.r_max)
+
+    def decode(self, slices: np.ndarray, ambient: np.ndarray | None,
+               gates: GateConfig) -> tuple[np.ndarray, np.ndarray]:
+        if slices.ndim != 3 or slices.shape[0] != 3:
+            raise ValueError(f"slices must be (3, H, W), got {slices.shape}")
+        dark = self.sensor.dark()
+        return self.solver(gates).fit(slices, dark[:3], ambient, ambient_dark=float(dark[3]))
+
+
+def _model_decoder(**kw: object) -> Decoder:
+    try:
+        module = importlib.import_module("gatedepth.model_runtime")
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("gatedepth.model_runtime", "onnxruntime"):
+            raise
+        raise DecoderUnavailable(f"--method model needs gatedepth.model_runtime ({exc})") from exc
+    return module.ModelDecoder(**kw)
+
+
+DECODERS: dict[str, Callable[..., Decoder]] = {
+    "lsq": LsqDecoder,
+    "model": _model_decoder,
+}
+
+
+def get_decoder(name: str, **kw: object) -> Decoder:
+    """Decoder by name; keyword arguments go to its constructor (e.g. ``model_path`` for "model")."""
+    if name not in DECODERS:
+        raise DecoderUnavailable(f"unknown decoder {name!r} (known: {', '.join(sorted(DECODERS))})")
+    return DECODERS[name](**kw)
