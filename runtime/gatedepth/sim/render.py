@@ -8,7 +8,7 @@ from functools import lru_cache
 import numpy as np
 
 from gatedepth.gates import GateConfig, delay_to_range_m
-from gatedepth.measurement import SensorModel, default_sensor, render_exposures
+from gatedepth.measurement import SensorModel, default_sensor, expected_exposures, render_exposures
 from gatedepth.profiles import Profiles, profiles_for
 from gatedepth.sim.randomize import NOMINAL, Jitter
 from gatedepth.sim.scene import Scene
@@ -32,12 +32,28 @@ def jittered_sensor(sensor: SensorModel, j: Jitter) -> SensorModel:
                    read_noise_dn=sensor.read_noise_dn * j.noise_scale)
 
 
+def fast_exposures(depth: np.ndarray, albedo: np.ndarray, ambient: np.ndarray, profiles: Profiles,
+                   sensor: SensorModel, rng: np.random.Generator, attenuation: np.ndarray | None,
+                   backscatter: np.ndarray | None) -> np.ndarray:
+    """The measurement model with the Poisson term drawn as a Gaussian of the same mean and
+    variance (gain * mean): at 0.058 DN per electron 1 DN is ~17 electrons, where the two are
+    indistinguishable after 10-bit quantisation, and it is ~4x faster than numpy's Poisson."""
+    mean = expected_exposures(depth, albedo, ambient, profiles, sensor, attenuation, backscatter)
+    mean = np.clip(mean, 0.0, None).astype(np.float32)
+    sd = np.sqrt(mean * np.float32(sensor.gain) + np.float32(sensor.read_noise_dn ** 2))
+    value = mean + sd * rng.standard_normal(mean.shape, dtype=np.float32)
+    value += sensor.dark().astype(np.float32)[:, None, None]
+    return np.clip(np.rint(value), 0, sensor.full_scale).astype(np.uint16)
+
+
 def render_frame_set(scene: Scene, gates: GateConfig, rng: np.random.Generator | None,
-                     sensor: SensorModel | None = None, jitter: Jitter | None = None) -> np.ndarray:
+                     sensor: SensorModel | None = None, jitter: Jitter | None = None,
+                     exact_noise: bool = False) -> np.ndarray:
     """uint16 (4, H, W): slices 0..2 then ambient, 10-bit, through the measurement model.
 
-    ``rng`` None renders the noiseless mean. ``jitter`` (default: the scene's own, see
-    Drive(randomize=...)) applies gain, dark, noise and trigger-delay randomisation. A common
+    ``rng`` None renders the noiseless mean; ``exact_noise`` draws true Poisson counts (slower)
+    instead of the equal-variance Gaussian of :func:`fast_exposures`. ``jitter`` (default: the
+    scene's own, see Drive(randomize=...)) applies gain, dark, noise and trigger-delay randomisation. A common
     trigger delay shift s moves all profiles: C_i'(r) = C_i(r - s) (r - s)^2 / r^2, rendered as
     depth r - s with the albedo rescaled, so the calibrated tables are reused.
     """
@@ -57,5 +73,7 @@ def render_frame_set(scene: Scene, gates: GateConfig, rng: np.random.Generator |
     if scene.fog > 0:
         rng_m = scene.depth * scene.camera.ray_norm  # type: ignore[attr-defined]
         bs = backscatter(rng_m, profiles, scene.fog) * np.float32(sens.albedo_scale * j.gain)
-    return render_exposures(depth, albedo, scene.ambient, profiles, sens, rng,
-                            attenuation=scene.attenuation, backscatter=bs)
+    if rng is None or exact_noise:
+        return render_exposures(depth, albedo, scene.ambient, profiles, sens, rng,
+                                attenuation=scene.attenuation, backscatter=bs)
+    return fast_exposures(depth, albedo, scene.ambient, profiles, sens, rng, scene.attenuation, bs)

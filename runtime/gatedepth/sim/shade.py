@@ -30,8 +30,8 @@ class Shading:
 
 
 def _tex(a: np.ndarray, b: np.ndarray, cell: float, seed: np.ndarray) -> np.ndarray:
-    ia = (np.floor(a * (1.0 / cell)).astype(np.int64) + seed) & (_TILE - 1)
-    ib = (np.floor(b * (1.0 / cell)).astype(np.int64) + (seed >> 8)) & (_TILE - 1)
+    ia = (np.floor(a * np.float32(1.0 / cell)).astype(np.int32) + seed) & (_TILE - 1)
+    ib = (np.floor(b * np.float32(1.0 / cell)).astype(np.int32) + (seed >> 8)) & (_TILE - 1)
     return _NOISE[ib, ia]
 
 
@@ -44,7 +44,7 @@ def _props(prims: list[Primitive]) -> dict[str, np.ndarray]:
         "retro": np.zeros(n + 1, np.float32),
         "emit": np.zeros(n + 1, np.float32),
         "tex": np.zeros(n + 1, np.float32),
-        "seed": np.zeros(n + 1, np.int64),
+        "seed": np.zeros(n + 1, np.int32),
         "cx": np.zeros(n + 1, np.float32),
         "cy": np.zeros(n + 1, np.float32),
         "cz": np.zeros(n + 1, np.float32),
@@ -68,72 +68,77 @@ def _props(prims: list[Primitive]) -> dict[str, np.ndarray]:
 
 def shade(hits: Hits, prims: list[Primitive], cam: Camera, origin: tuple[float, float, float]) -> Shading:
     n = len(prims)
-    idx = np.where(hits.index < 0, n, hits.index)
+    shape = hits.depth.shape
     sky = hits.index < 0
+    idx = np.where(sky, n, hits.index).ravel()
     pr = _props(prims)
     depth = np.where(sky, 0.0, hits.depth).astype(np.float32)
     dx = cam.ray_x.astype(np.float32)[None, :]
     dy = cam.ray_y.astype(np.float32)[:, None]
-    x = origin[0] + depth * dx
-    y = origin[1] + depth * dy
-    z = origin[2] + depth
-    axis = hits.axis
+    x = (origin[0] + depth * dx).ravel()
+    y = (origin[1] + depth * dy).ravel()
+    z = (origin[2] + depth).ravel()
+    axis = hits.axis.ravel()
     mat = pr["mat"][idx]
     alb = pr["alb"][idx]
     seed = pr["seed"][idx]
-    # Texture coordinates in the surface's own plane.
+    # Texture coordinates in the surface's own plane (curved surfaces: x + z around, y up).
     a = np.where(axis == AXIS_X, z, x)
+    curved = np.flatnonzero(axis == AXIS_CURVED)
+    a[curved] += z[curved]
     b = np.where(axis == AXIS_Y, z, y)
-    if np.any(axis == AXIS_CURVED):
-        a = np.where(axis == AXIS_CURVED, x + z, a)
     var = 0.65 * _tex(a, b, 0.15, seed) + 0.35 * _tex(a, b, 1.7, seed + 77)
-    alb = alb * (1.0 + pr["tex"][idx] * var)
+    alb *= 1.0 + pr["tex"][idx] * var
     retro = pr["retro"][idx]
     emit = pr["emit"][idx]
 
     # Road markings: dashed centre line, dashed lane/parking boundary, solid edge lines.
-    road = mat == Material.ROAD
-    ax = np.abs(x)
-    paint = road & (
-        ((ax < 0.075) & (np.mod(z, 9.0) < 3.0))
-        | ((np.abs(ax - 3.5) < 0.06) & (np.mod(z, 6.0) < 3.0))
-        | ((ax > 5.75) & (ax < 5.9))
-    )
-    mat = np.where(paint, np.uint8(Material.MARKING), mat)
-    alb = np.where(paint, np.float32(0.55), alb)
-    retro = np.where(paint, np.float32(0.6), retro)  # glass beads
+    road = np.flatnonzero(mat == Material.ROAD)
+    rx, rz = np.abs(x[road]), z[road]
+    paint = (((rx < 0.075) & (np.mod(rz, 9.0) < 3.0))
+             | ((np.abs(rx - 3.5) < 0.06) & (np.mod(rz, 6.0) < 3.0))
+             | ((rx > 5.75) & (rx < 5.9)))
+    road = road[paint]
+    mat[road] = Material.MARKING
+    alb[road] = 0.55
+    retro[road] = 0.6  # glass beads
 
-    # Facade windows on a per-building grid; some lit at night (emission set by the caller's gain).
-    bld = mat == Material.BUILDING
-    if np.any(bld):
-        s = np.where(axis == AXIS_X, z, x) + (seed % 97).astype(np.float32) * 0.1
-        pitch = 2.6 + (seed % 7).astype(np.float32) * 0.25
+    # Facade windows on a per-building grid.
+    bld = np.flatnonzero(mat == Material.BUILDING)
+    if bld.size:
+        bs = seed[bld]
+        s = np.where(axis[bld] == AXIS_X, z[bld], x[bld]) + (bs % 97).astype(np.float32) * 0.1
+        pitch = 2.6 + (bs % 7).astype(np.float32) * 0.25
         fs = np.mod(s, pitch) / pitch
-        fy = np.mod(y, 3.1) / 3.1
-        win = bld & (fs > 0.25) & (fs < 0.72) & (fy > 0.3) & (fy < 0.78) & (y > 2.5)
-        mat = np.where(win, np.uint8(Material.WINDOW), mat)
-        alb = np.where(win, alb * 0.25, alb)
+        by = y[bld]
+        fy = np.mod(by, 3.1) / 3.1
+        win = bld[(fs > 0.25) & (fs < 0.72) & (fy > 0.3) & (fy < 0.78) & (by > 2.5)]
+        mat[win] = Material.WINDOW
+        alb[win] *= 0.25
 
     # Incidence cosine between the normal and the ray (the illuminator sits next to the camera);
     # Z faces keep 1/norm.
     norm = cam.ray_norm
-    cosine = np.empty(depth.shape, np.float32)
-    cosine[:] = 1.0 / norm
-    np.copyto(cosine, np.abs(np.broadcast_to(dx, depth.shape)) / norm, where=axis == AXIS_X)
-    np.copyto(cosine, np.abs(np.broadcast_to(dy, depth.shape)) / norm, where=axis == AXIS_Y)
-    curved = (axis == AXIS_CURVED) & ~sky
-    if np.any(curved):
-        nx = x - pr["cx"][idx]
-        nz = z - pr["cz"][idx]
-        ny = np.where(pr["sph"][idx], y - pr["cy"][idx], 0.0)
+    cosine = (1.0 / norm).ravel()
+    ax_img = hits.axis
+    cosine2 = cosine.reshape(shape)
+    np.copyto(cosine2, np.abs(np.broadcast_to(dx, shape)) / norm, where=ax_img == AXIS_X)
+    np.copyto(cosine2, np.abs(np.broadcast_to(dy, shape)) / norm, where=ax_img == AXIS_Y)
+    if curved.size:
+        ci = idx[curved]
+        nx = x[curved] - pr["cx"][ci]
+        nz = z[curved] - pr["cz"][ci]
+        ny = np.where(pr["sph"][ci], y[curved] - pr["cy"][ci], 0.0)
         nl = np.sqrt(nx * nx + ny * ny + nz * nz) + 1e-6
-        c = np.abs(nx * dx + ny * dy + nz) / (nl * norm)
-        np.copyto(cosine, c, where=curved)
+        rows, cols = np.divmod(curved, shape[1])
+        ddx, ddy = cam.ray_x[cols], cam.ray_y[rows]
+        cosine[curved] = np.abs(nx * ddx + ny * ddy + nz) / (nl * norm.ravel()[curved])
 
     # Share of sky light: up-facing surfaces see the whole sky, walls about half.
-    sky_view = np.where(axis == AXIS_Y, np.where(dy < 0, np.float32(1.0), np.float32(0.1)), np.float32(0.5))
-    sky_view = np.where(sky, np.float32(1.0), sky_view).astype(np.float32)
-    cosine[sky] = 0.0
-    alb[sky] = 0.0
-    return Shading(mat, alb.astype(np.float32), cosine, retro.astype(np.float32), sky_view,
-                   emit.astype(np.float32), x, y, z)
+    sky_view = np.where(ax_img == AXIS_Y, np.where(dy < 0, np.float32(1.0), np.float32(0.1)), np.float32(0.5))
+    sky_view[sky] = 1.0
+    cosine2[sky] = 0.0
+    alb2 = alb.reshape(shape)
+    alb2[sky] = 0.0
+    return Shading(mat.reshape(shape), alb2, cosine2, retro.reshape(shape), sky_view.astype(np.float32),
+                   emit.reshape(shape), x.reshape(shape), y.reshape(shape), z.reshape(shape))
