@@ -1,0 +1,95 @@
+"""Gated2Depth / Gated2Gated dataset layout on disk, as training samples.
+
+Read through :class:`gatedepth.dataset.Dataset`: slices, the optional ambient exposure
+(``gated_passive_10bit``), dense ``depth_compressed`` (simulated) or sparse
+``depth_hdl64_gated_compressed`` (lidar-like), splits. Frames without labels use target "none".
+
+Augmentations on top of the simulator's own randomisation, all of the kind a real camera shows:
+random crops, horizontal flips, signal gain jitter, and dropping the ambient exposure (then only
+the nominal dark level is subtracted, as the runtime does when no ambient frame is available).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from gatedepth.dataset import Dataset, DatasetError
+from gatedepth.model_runtime import normalise
+from torch.utils.data import Dataset as TorchDataset
+
+from ..networks.generator import MAX_DEPTH_M
+
+TARGETS = ("dense", "sparse", "none")
+SATURATED_DN = 1020
+ILLUMINATED_DN = 20  # max - min over the slices below this carries no laser signal worth re-rendering
+
+
+def read_ids(root: Path, split: str | None) -> list[str]:
+    """Ids of ``split`` (a split name or file), or every frame when ``split`` is None."""
+    ds = Dataset(Path(root))
+    ids = ds.read_split(split) if split is not None else ds.ids()
+    if not ids:
+        raise DatasetError(f"{root}: no frames")
+    return ids
+
+
+class GatedDataset(TorchDataset):
+    def __init__(self, root: Path, split: str | None, target: str, dark_levels: tuple[float, ...],
+                 crop: tuple[int, int] | None = None, augment: bool = False, seed: int = 0,
+                 p_drop_ambient: float = 0.3, gain_jitter: float = 0.15) -> None:
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
+        self.root = Path(root)
+        self.data = Dataset(self.root)
+        self.ids = read_ids(self.root, split)
+        self.target = target
+        self.dark = np.asarray(dark_levels, dtype=np.float32)
+        self.crop = crop
+        self.augment = augment
+        self.p_drop_ambient = p_drop_ambient
+        self.gain_jitter = gain_jitter
+        self.rng = np.random.default_rng(seed)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def load_raw(self, index: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(slices uint16 (3,H,W), ambient uint16 (H,W) | None, depth metres (H,W) | None)."""
+        fid = self.ids[index]
+        slices, ambient = self.data.read_slices(fid), self.data.read_ambient(fid)
+        depth = None
+        if self.target != "none":
+            depth = self.data.read_dense(fid) if self.target == "dense" else self.data.read_lidar(fid)
+            if depth is None:
+                raise DatasetError(f"{self.root}: frame {fid} has no {self.target} depth")
+        return slices, ambient, depth
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        slices, ambient, depth = self.load_raw(index)
+        h, w = slices.shape[1:]
+        if self.crop is not None:
+            ch, cw = min(self.crop[0], h), min(self.crop[1], w)
+            y0 = int(self.rng.integers(0, h - ch + 1)) if self.augment else (h - ch) // 2
+            x0 = int(self.rng.integers(0, w - cw + 1)) if self.augment else (w - cw) // 2
+            sl = (slice(y0, y0 + ch), slice(x0, x0 + cw))
+            slices = slices[:, sl[0], sl[1]]
+            ambient = ambient[sl] if ambient is not None else None
+            depth = depth[sl] if depth is not None else None
+        if self.augment and ambient is not None and self.rng.random() < self.p_drop_ambient:
+            ambient = None
+        x = normalise(slices, ambient, self.dark)
+        if self.augment and self.gain_jitter > 0:
+            x = x * np.float32(1.0 + self.rng.uniform(-self.gain_jitter, self.gain_jitter))
+        raw_max, raw_min = slices.max(axis=0), slices.min(axis=0)
+        # Pixels the re-rendering loss may use: laser signal present, nothing saturated.
+        render_ok = (raw_max < SATURATED_DN) & ((raw_max.astype(np.int32) - raw_min) >= ILLUMINATED_DN)
+        out = {"x": x, "render_ok": render_ok[None]}
+        if depth is not None:
+            out["depth"] = (depth / MAX_DEPTH_M)[None].astype(np.float32)
+            out["mask"] = (depth > 0)[None]
+        if self.augment and self.rng.random() < 0.5:
+            out = {k: np.ascontiguousarray(v[..., ::-1]) for k, v in out.items()}
+        return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
+

@@ -1,0 +1,21 @@
+"""Networks: the paper's U-Net generator, the real-time variant, the PatchGAN discriminator."""
+
+from __future__ import annotations
+
+from torch import nn
+
+from .aux_head import AuxHead
+from .discriminator import PatchDiscriminator
+from .generator import Generator
+from .realtime import RealtimeGenerator
+
+__all__ = ["AuxHead", "Generator", "PatchDiscriminator", "RealtimeGenerator", "build_generator"]
+
+
+def build_generator(arch: str, width: int) -> nn.Module:
+    """``arch`` is ``paper`` (U-Net 32-64-128-256-512 at width 32) or ``realtime``."""
+    if arch == "paper":
+        return Generator(base=width)
+    if arch == "realtime":
+        return RealtimeGenerator(base=width)
+    raise ValueError(f"unknown generator architecture {arch!r} (paper | realtime)")

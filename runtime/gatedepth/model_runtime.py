@@ -1,0 +1,187 @@
+"""Depth from the shipped INT8 Gated2Depth generator with onnxruntime (no torch needed).
+
+The ONNX file is only trusted together with its model card (``<model>.json`` beside it): the card
+names the file's sha256, the gate configuration and calibration id the network was trained for,
+and the preprocessing. A missing or corrupt file is refused; frames taken with other gate settings
+raise :class:`GateMismatchError` so that callers fall back to least squares instead of producing
+plausible-looking wrong depth. The preprocessing functions here are the ones training uses.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gatedepth import MODELS_DIR
+from gatedepth.gates import GateConfig
+
+FULL_SCALE_DN = 1023.0
+PAPER_MODEL = MODELS_DIR / "gated2depth_paper_int8.onnx"
+REALTIME_MODEL = MODELS_DIR / "gated2depth_realtime_int8.onnx"
+DEFAULT_MODEL = PAPER_MODEL
+
+
+class ModelError(RuntimeError):
+    """The model cannot be used (base class of the specific errors below)."""
+
+
+class ModelIntegrityError(ModelError):
+    """Model file or card missing, unreadable, or not the file the card describes (sha256)."""
+
+
+class GateMismatchError(ModelError):
+    """The frames' gate settings are not the ones the model was trained for."""
+
+
+def normalise(slices: np.ndarray, ambient: np.ndarray | None, dark_levels: np.ndarray) -> np.ndarray:
+    """(3,H,W) uint16 slices -> (3,H,W) float32 network input.
+
+    ``dark_levels``: slices 0..2 and the ambient exposure (a 3-vector means the ambient exposure
+    shares slice 0's). Each slice loses its dark level; with an ambient exposure (laser off) the
+    ambient light above its own dark level is subtracted too. Then /1023 (10-bit full scale), as in
+    the paper. Small negative values from noise are kept (clipping them would bias dark regions).
+    """
+    s = np.asarray(slices)
+    if s.ndim != 3 or s.shape[0] != 3:
+        raise ValueError(f"slices must be (3, H, W), got shape {s.shape}")
+    dark = np.asarray(dark_levels, dtype=np.float32).ravel()
+    if dark.size not in (3, 4):
+        raise ValueError(f"dark_levels must hold 3 or 4 values, got {dark.size}")
+    x = s.astype(np.float32) - dark[:3].reshape(3, 1, 1)
+    if ambient is not None:
+        a = np.asarray(ambient)
+        if a.shape != s.shape[1:]:
+            raise ValueError(f"ambient must be {s.shape[1:]} like the slices, got {a.shape}")
+        x -= (a.astype(np.float32) - (dark[3] if dark.size == 4 else dark[0]))[None]
+    x /= FULL_SCALE_DN
+    return np.clip(x, -0.1, 1.0, out=x)
+
+
+def pad_to_stride(x: np.ndarray, stride: int) -> np.ndarray:
+    """Pad (..., H, W) at the bottom/right by edge replication to a multiple of ``stride``."""
+    h, w = x.shape[-2:]
+    ph, pw = (-h) % stride, (-w) % stride
+    if ph == 0 and pw == 0:
+        return x
+    pad = [(0, 0)] * (x.ndim - 2) + [(0, ph), (0, pw)]
+    return np.pad(x, pad, mode="edge")
+
+
+def sha256_of(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+@dataclass(frozen=True)
+class ModelCard:
+    """The machine-readable part of a model card (``<model>.json``)."""
+
+    name: str
+    sha256: str
+    calibration_id: str
+    gates: GateConfig
+    dark_levels: tuple[float, ...]  # slices 0..2 and the ambient exposure
+    stride: int
+    min_depth_m: float
+    max_depth_m: float
+    raw: dict
+
+    @classmethod
+    def load(cls, path: Path) -> ModelCard:
+        try:
+            raw = json.loads(Path(path).read_text())
+            return cls(
+                name=str(raw["name"]), sha256=str(raw["sha256"]).lower(),
+                calibration_id=str(raw["calibration_id"]), gates=GateConfig.from_dict(raw["gates"]),
+                dark_levels=tuple(float(d) for d in raw["dark_levels"]),  # type: ignore[arg-type]
+                stride=int(raw["stride"]), min_depth_m=float(raw["output"]["min_depth_m"]),
+                max_depth_m=float(raw["output"]["max_depth_m"]), raw=raw)
+        except FileNotFoundError as exc:
+            raise ModelIntegrityError(f"{path}: model card missing") from exc
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ModelIntegrityError(f"{path}: not a valid model card ({exc!r})") from exc
+
+
+def card_path_for(model_path: Path) -> Path:
+    return Path(model_path).with_suffix(".json")
+
+
+class ModelDecoder:
+    """Decode depth with an INT8 (or FP32) ONNX generator bound to one gate configuration."""
+
+    name = "model"
+
+    def __init__(self, model_path: Path | None = None, threads: int = 0) -> None:
+        import onnxruntime as ort
+
+        self.model_path = Path(model_path) if model_path is not None else DEFAULT_MODEL
+        self.card = ModelCard.load(card_path_for(self.model_path))
+        try:
+            data = self.model_path.read_bytes()
+        except OSError as exc:
+            raise ModelIntegrityError(f"{self.model_path}: cannot read model file ({exc.strerror})") from exc
+        digest = sha256_of(data)
+        if digest != self.card.sha256:
+            raise ModelIntegrityError(
+                f"{self.model_path}: sha256 {digest} does not match its model card "
+                f"{card_path_for(self.model_path).name} ({self.card.sha256}); the file is corrupt or "
+                "was replaced without a new card — refusing to load it")
+        opts = ort.SessionOptions()
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        if threads:
+            opts.intra_op_num_threads = threads
+        try:
+            self.session = ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise ModelIntegrityError(f"{self.model_path}: onnxruntime cannot load it ({exc})") from exc
+        self.input_name = self.session.get_inputs()[0].name
+
+    @property
+    def calibration_id(self) -> str:
+        return self.card.calibration_id
+
+    @property
+    def gates(self) -> GateConfig:
+        return self.card.gates
+
+    @property
+    def stride(self) -> int:
+        return self.card.stride
+
+    def matches(self, gates: GateConfig) -> bool:
+        """True if frames taken with ``gates`` are what this model was trained on: same gate timing
+        and pulse counts, and the calibration the runtime would use for them is the model's."""
+        if not gates.same_settings(self.card.gates):
+            return False
+        from gatedepth.profiles import profiles_for
+
+        return profiles_for(gates).calibration_id == self.card.calibration_id
+
+    def check(self, gates: GateConfig) -> None:
+        if not self.matches(gates):
+            raise GateMismatchError(
+                f"model {self.card.name} is bound to gates {self.card.gates.as_ring_fields()} "
+                f"(calibration {self.card.calibration_id}), frames have {gates.as_ring_fields()} "
+                f"(config id {gates.config_id}); use least squares for these frames")
+
+    def preprocess(self, slices: np.ndarray, ambient: np.ndarray | None) -> np.ndarray:
+        """(3,H,W) uint16 -> (1,3,H',W') float32, padded to the network's stride."""
+        x = normalise(slices, ambient, np.asarray(self.card.dark_levels))
+        return pad_to_stride(x, self.stride)[None]
+
+    def run_network(self, x: np.ndarray) -> np.ndarray:
+        """Raw network call on preprocessed input (N,3,H',W') -> depth metres (N,1,H',W')."""
+        return self.session.run(None, {self.input_name: x})[0]
+
+    def decode(self, slices: np.ndarray, ambient: np.ndarray | None,
+               gates: GateConfig) -> tuple[np.ndarray, np.ndarray]:
+        """Depth (H,W) float32 metres and validity (H,W) bool; GateMismatchError if not bound to ``gates``."""
+        self.check(gates)
+        h, w = np.asarray(slices).shape[1:]
+        depth = self.run_network(self.preprocess(slices, ambient))[0, 0, :h, :w]
+        depth = np.clip(depth, self.card.min_depth_m, self.card.max_depth_m).astype(np.float32)
+        valid = np.isfinite(depth)
+        return np.where(valid, depth, 0.0).astype(np.float32), valid
