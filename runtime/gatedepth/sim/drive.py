@@ -11,14 +11,14 @@ from gatedepth.sim.randomize import Jitter, frame_jitter
 from gatedepth.sim.raster import cast
 from gatedepth.sim.scene import Material, Scene
 from gatedepth.sim.shade import shade
-from gatedepth.sim.shadow import DEFAULT_OFFSET_M, illuminated
+from gatedepth.sim.shadow import DEFAULT_OFFSET_M, beam_pattern, illuminated
 from gatedepth.sim.weather import fog_attenuation
 from gatedepth.sim.world import LANE_X_M, World
 
 CAMERA_HEIGHT_M = 1.6
 FAR_M = 200.0
 # Ambient light in DN per exposure on a white, sky-facing surface at nominal gain.
-NIGHT_AMBIENT_DN = (30.0, 170.0)
+NIGHT_AMBIENT_DN = (50.0, 210.0)  # the real 'night' frame (dawn, snow) has ~150 DN of sky
 DAY_AMBIENT_DN = (250.0, 650.0)
 
 
@@ -34,7 +34,7 @@ class Drive:
     def __init__(self, seed: int, night: bool = True, fog: float = 0.0, speed_mps: float = 10.0,
                  scale: float = 1.0, size: tuple[int, int] | None = None, camera: Camera | None = None,
                  illuminator_offset: tuple[float, float, float] = DEFAULT_OFFSET_M, shadows: bool = True,
-                 randomize: bool = True, far_m: float = FAR_M) -> None:
+                 randomize: bool = False, far_m: float = FAR_M) -> None:
         if fog < 0:
             raise ValueError(f"fog extinction must be >= 0, got {fog}")
         self.seed = int(seed)
@@ -80,7 +80,9 @@ class Drive:
         # Effective laser reflectance: Lambertian at the incidence angle, retro-reflectors return
         # much more, and nothing where the illuminator cannot see the point.
         refl = albedo_tex * (sh.cosine + sh.retro * np.float32(j.retro_scale))
-        refl = np.where(lit, refl, np.float32(0.0)).astype(np.float32)
+        beam = beam_pattern(sh.x - (origin[0] + self.offset[0]), sh.y - (origin[1] + self.offset[1]),
+                            sh.z - (origin[2] + self.offset[2]))
+        refl = np.where(lit, refl * beam, np.float32(0.0)).astype(np.float32)
         amb_level = np.float32(self.ambient_dn * j.ambient_scale)
         # Sky: brighter towards the horizon. Surfaces: diffuse sky light, x2 for the hemisphere.
         elev = np.maximum(cam.ray_y, 0.0).astype(np.float32)[:, None]

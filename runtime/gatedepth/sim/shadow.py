@@ -13,6 +13,22 @@ from gatedepth.sim.raster import NEAR_M, cast
 from gatedepth.sim.scene import Primitive
 
 DEFAULT_OFFSET_M = (0.15, -0.3, 0.0)  # illuminator 0.3 m below and 0.15 m right of the camera
+# Flood beam of the VCSEL modules: full power inside, soft edges. The real frame shows no laser
+# return below ~8 deg under the optical axis (the near road is lit by ambient light only).
+BEAM_DOWN_DEG = (-8.5, -6.5)  # elevation where the beam falls from 0 to full power
+BEAM_HALF_WIDTH_DEG = 20.0  # horizontal half width at which the power has dropped to ~0.6
+
+
+def beam_pattern(rx: np.ndarray, ry: np.ndarray, rz: np.ndarray) -> np.ndarray:
+    """Relative irradiance of the flood illuminator towards directions (rx, ry, rz) from it."""
+    rz = np.maximum(rz, 1e-3)
+    el = np.degrees(np.arctan(ry / np.hypot(rx, rz)))
+    lo, hi = BEAM_DOWN_DEG
+    v = np.clip((el - lo) / (hi - lo), 0.0, 1.0)
+    v = v * v * (3.0 - 2.0 * v)
+    az = rx / rz
+    hz = np.exp(-0.5 * (az / np.tan(np.radians(BEAM_HALF_WIDTH_DEG))) ** 2)
+    return (v * hz).astype(np.float32)
 
 
 def illuminated(prims: list[Primitive], cam: Camera, origin: tuple[float, float, float],

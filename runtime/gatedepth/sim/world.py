@@ -124,8 +124,14 @@ def pole(x: float, z: float, side: int, rng: np.random.Generator, night: bool, s
     return prims
 
 
-def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night: bool) -> list[Primitive]:
-    """Static content of one side (side=+1 right, -1 left) of segment s."""
+def _free(z0: float, z1: float, gap: tuple[float, float] | None) -> bool:
+    return gap is None or z1 <= gap[0] or z0 >= gap[1]
+
+
+def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night: bool,
+          gap: tuple[float, float] | None) -> list[Primitive]:
+    """Static content of one side (side=+1 right, -1 left) of segment s; ``gap`` is the z range
+    of a cross street (kept free of buildings, trees and parked cars)."""
     z_lo = s * SEGMENT_M
     z_hi = z_lo + SEGMENT_M
     out: list[Primitive] = []
@@ -142,9 +148,11 @@ def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night
     z = z_lo + float(rng.uniform(-5.0, 5.0))
     while z < z_hi:
         length = float(rng.uniform(10.0, 35.0))
-        if rng.random() < style.building_density:
+        if gap is not None and z < gap[1] and z + length > gap[0]:  # stop at the cross street
+            length = gap[0] - z if z < gap[0] - 5.0 else 0.0
+        if length > 0.0 and rng.random() < style.building_density:
             setback = float(rng.uniform(0.0, 4.0))
-            depth = float(rng.uniform(8.0, 20.0))
+            depth = float(rng.uniform(8.0, 20.0)) if gap is None else float(rng.uniform(25.0, 50.0))
             height = float(rng.uniform(6.0, 25.0))
             bx0, bx1 = xs(walk_out + setback, walk_out + setback + depth)
             wall = _surf(Material.BUILDING, rng.uniform(0.15, 0.6), rng, texture=0.12)
@@ -153,10 +161,24 @@ def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night
                 hx0, hx1 = xs(walk_out + 0.2, walk_out + 0.2 + min(1.0, setback - 0.3))
                 out.append(Box((hx0, 0.0, z), (hx1, float(rng.uniform(0.6, 1.4)), z + length),
                                _surf(Material.VEGETATION, rng.uniform(0.3, 0.6), rng, texture=0.5)))
-        z += length + float(rng.uniform(0.0, 10.0))
+        z = max(z + length + float(rng.uniform(0.0, 10.0)), gap[1] + 0.1 if gap and z < gap[1] else -1e9)
+    # Second row: taller blocks behind the first (skyline towards the vanishing point).
+    if rng.random() < 0.7:
+        zb = float(rng.uniform(z_lo, z_hi))
+        bx0, bx1 = xs(walk_out + float(rng.uniform(22.0, 35.0)), walk_out + float(rng.uniform(45.0, 70.0)))
+        top, zlen = float(rng.uniform(15.0, 40.0)), float(rng.uniform(15.0, 40.0))
+        out.append(Box((bx0, 0.0, zb), (bx1, top, zb + zlen),
+                       _surf(Material.BUILDING, rng.uniform(0.15, 0.6), rng, texture=0.12)))
+    # Across the cross street: a facade facing the main road further out.
+    if gap is not None:
+        bx0, bx1 = xs(walk_out + float(rng.uniform(15.0, 30.0)), walk_out + 60.0)
+        out.append(Box((bx0, 0.0, gap[0] - 3.0), (bx1, float(rng.uniform(8.0, 25.0)), gap[1] + 3.0),
+                       _surf(Material.BUILDING, rng.uniform(0.15, 0.6), rng, texture=0.12)))
     # Street trees on the sidewalk's outer half.
     for _ in range(rng.poisson(3.0 * style.tree_density)):
-        out += tree(side * (walk_out - 0.8), float(rng.uniform(z_lo, z_hi)), rng)
+        zt = float(rng.uniform(z_lo, z_hi))
+        if _free(zt - 3.0, zt + 3.0, gap):
+            out += tree(side * (walk_out - 0.8), zt, rng)
     # Street lamp (and maybe a sign on it) near the kerb.
     if rng.random() < 0.8:
         out += pole(side * (kerb + 0.5), float(rng.uniform(z_lo, z_hi)), side, rng, night,
@@ -170,7 +192,7 @@ def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night
     # Parked cars in the parking lane, facing their lane's direction.
     z = z_lo + float(rng.uniform(0.0, 6.0))
     while z < z_hi - 4.0:
-        if rng.random() < style.parked_density:
+        if rng.random() < style.parked_density and _free(z, z + 5.0, gap):
             out += car(side * PARK_X_M, z, side, rng, lights_on=False)
         z += float(rng.uniform(5.5, 9.0))
     # Pedestrians on the sidewalk.
@@ -202,7 +224,12 @@ class World:
     @lru_cache(maxsize=64)  # noqa: B019 - a World lives as long as its drive
     def segment(self, s: int) -> tuple[Primitive, ...]:
         rng = self._rng(s, 1)
-        prims = _side(s, +1, self.style, rng, self.night) + _side(s, -1, self.style, rng, self.night)
+        gap = None
+        if rng.random() < 0.3:  # a cross street through this segment
+            g0 = s * SEGMENT_M + float(rng.uniform(5.0, 20.0))
+            gap = (g0, g0 + float(rng.uniform(10.0, 18.0)))
+        prims = _side(s, +1, self.style, rng, self.night, gap)
+        prims += _side(s, -1, self.style, rng, self.night, gap)
         # Zebra crossing now and then: painted boxes 3 mm proud of the road.
         if rng.random() < 0.25:
             zc = s * SEGMENT_M + float(rng.uniform(5.0, 30.0))
