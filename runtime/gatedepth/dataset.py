@@ -174,3 +174,23 @@ class Dataset:
         if not ids:
             raise DatasetError(f"{path}: empty split")
         return ids
+
+
+def split_label(path_or_name: str | Path) -> str:
+    """Row label of a split in the paper's table: "day" / "night" when the name says so."""
+    stem = Path(path_or_name).stem
+    for word in ("night", "day"):
+        if word in stem.split("_") or stem.endswith(word):
+            return word
+    return stem
+
+
+def select_ids(ds: Dataset, splits: list[str] | None, ids: list[str] | None) -> list[tuple[str, list[str]]]:
+    """(label, ids) groups from ``--split`` files/names or ``--ids``; default: the test splits present."""
+    if ids:
+        return [("all", list(ids))]
+    if not splits:
+        splits = [n for n in ("test_day", "test_night") if (ds.root / SPLITS_DIR / f"{n}.txt").is_file()]
+        if not splits:
+            raise DatasetError(f"{ds.root / SPLITS_DIR}: no test_day/test_night split; give --split or --ids")
+    return [(split_label(s), ds.read_split(s)) for s in splits]

@@ -87,18 +87,31 @@ class LeastSquares:
         inv = np.float32(t.lut_scale) / s
         off = np.float32(-t.lut_lo * t.lut_scale)
         n = t.lut.shape[0]
-        iu = np.clip((z0 * inv + off).astype(np.int32), 0, n - 1)
-        iv = np.clip((z1 * inv + off).astype(np.int32), 0, n - 1)
+        iu = np.clip(z0 * inv + off, 0, n - 1).astype(np.int32)
+        iv = np.clip(z1 * inv + off, 0, n - 1).astype(np.int32)
         return np.take(t.lut.reshape(-1), iu * n + iv)
 
     def fit_points(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(range, alpha, residual norm^2) for ``z`` (3, N) float32 signals above dark and ambient."""
         z0, z1, z2 = (np.ascontiguousarray(z[k], dtype=np.float32) for k in range(3))
         r = self.initial_range(z0, z1, z2)
-        for _ in range(self.iterations):
+        zz = z0 * z0 + z1 * z1 + z2 * z2
+        best_r = best_res = None
+        for it in range(self.iterations + 1):
             c0, c1, c2, d0, d1, d2 = self._lookup(r)
             cc = c0 * c0 + c1 * c1 + c2 * c2 + np.float32(1e-12)
             alpha = (z0 * c0 + z1 * c1 + z2 * c2) / cc
+            res = zz - alpha * alpha * cc
+            # Keep the best range seen: where the profiles are flat (e.g. only one slice lit) a
+            # Gauss-Newton step can wander off and must not make the fit worse than its start.
+            if best_r is None:
+                best_r, best_res = r.copy(), res
+            else:
+                better = res < best_res
+                best_r = np.where(better, r, best_r)
+                best_res = np.where(better, res, best_res)
+            if it == self.iterations:
+                break
             # e = z - alpha C; Gauss-Newton on r with alpha projected out:
             # dr = (dC . e) / (alpha |dC_perp|^2), |dC_perp|^2 = |dC|^2 - (dC . C)^2 / |C|^2.
             dce = d0 * (z0 - alpha * c0) + d1 * (z1 - alpha * c1) + d2 * (z2 - alpha * c2)
@@ -106,12 +119,10 @@ class LeastSquares:
             dperp2 = d0 * d0 + d1 * d1 + d2 * d2 - dcc * dcc / cc
             step = dce / (alpha * dperp2 + np.float32(1e-12))
             np.clip(step, -2.0, 2.0, out=step)
-            r += step
-            np.clip(r, self.r_min, self.r_max, out=r)
+            r = np.clip(r + step, self.r_min, self.r_max)
+        r, resid = best_r, best_res
         c0, c1, c2, *_ = self._lookup(r)
-        cc = c0 * c0 + c1 * c1 + c2 * c2 + np.float32(1e-12)
-        alpha = (z0 * c0 + z1 * c1 + z2 * c2) / cc
-        resid = z0 * z0 + z1 * z1 + z2 * z2 - alpha * alpha * cc
+        alpha = (z0 * c0 + z1 * c1 + z2 * c2) / (c0 * c0 + c1 * c1 + c2 * c2 + np.float32(1e-12))
         return r, alpha, resid
 
     def fit(self, slices: np.ndarray, dark: np.ndarray, ambient: np.ndarray | None = None,

@@ -1,0 +1,100 @@
+"""``gatedepth eval``: score predictions (``PRED/<id>.npz``) with the paper's protocol.
+
+Real data (``--real``, or no dense depth in the dataset): lidar pixels only, 150-px border crop,
+clip 3-80 m. Simulated data: dense ``depth_compressed`` when present (else the lidar), no crop,
+clip 3-150 m. Prints one row per split (day / night) in the paper's table layout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from gatedepth.cli import CommandError
+from gatedepth.dataset import Dataset, DatasetError, read_depth_npz, select_ids
+from gatedepth.metrics import (
+    REAL_BORDER_PX,
+    REAL_CLIP,
+    SIM_CLIP,
+    aggregate,
+    compute_metrics,
+    evaluation_mask,
+    format_table,
+)
+from gatedepth.visualize import text_picture, write_png
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = "example: gatedepth eval out/sim --pred out/lsq --split test_day --split test_night"
+    parser.add_argument("root", type=Path, help="dataset root (Gated2Depth layout) with ground truth")
+    parser.add_argument("--pred", type=Path, required=True, help="folder of <id>.npz predictions (arr_0, m)")
+    sel = parser.add_mutually_exclusive_group()
+    sel.add_argument("--split", action="append", help="split file or name; repeatable (default test_*)")
+    sel.add_argument("--ids", nargs="+", help="sample ids")
+    kind = parser.add_mutually_exclusive_group()
+    kind.add_argument("--real", action="store_true", help="real-data protocol (lidar, crop, 3-80 m)")
+    kind.add_argument("--sim", action="store_true", help="simulated-data protocol (dense, 3-150 m)")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON instead")
+    parser.add_argument("--out-png", type=Path, default=None, help="also write the table as a PNG picture")
+
+
+def evaluate(ds: Dataset, pred_dir: Path, groups: list[tuple[str, list[str]]], real: bool | None = None,
+             progress: bool = True) -> tuple[list[tuple[str, dict[str, float]]], bool]:
+    """Rows (label, aggregated metrics) and whether the real-data protocol was used."""
+    if real is None:  # simulated datasets carry dense depth
+        first = groups[0][1][0]
+        real = not (ds.root / "depth_compressed" / f"{first}.npz").is_file()
+    clip = REAL_CLIP if real else SIM_CLIP
+    rows = []
+    for label, ids in groups:
+        per_image = []
+        for sample_id in tqdm(ids, desc=f"eval {label}", unit="frame", disable=not progress):
+            pred_path = pred_dir / f"{sample_id}.npz"
+            if not pred_path.is_file():
+                raise DatasetError(f"{pred_path}: prediction missing")
+            pred = read_depth_npz(pred_path)
+            gt = None if real else ds.read_dense(sample_id)
+            if gt is None:
+                gt = ds.read_lidar(sample_id)
+            if gt is None:
+                lidar = ds.root / "depth_hdl64_gated_compressed" / f"{sample_id}.npz"
+                raise DatasetError(f"{lidar}: ground truth missing")
+            if gt.shape != pred.shape:
+                raise DatasetError(f"{pred_path}: shape {pred.shape} != ground truth {gt.shape}")
+            mask = evaluation_mask(gt.shape, REAL_BORDER_PX if real else 0)
+            per_image.append(compute_metrics(pred, gt, mask, clip))
+        rows.append((label, aggregate(per_image)))
+    return rows, real
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        ds = Dataset(args.root)
+        groups = select_ids(ds, args.split, args.ids)
+        rows, real = evaluate(ds, args.pred, groups, True if args.real else (False if args.sim else None),
+                              progress=not args.json)
+    except DatasetError as exc:
+        raise CommandError(str(exc)) from exc
+    method = args.pred.name
+    meta = args.pred / "meta.json"
+    if meta.is_file():
+        with contextlib.suppress(ValueError):
+            method = json.loads(meta.read_text()).get("method", method)
+    lo, hi = REAL_CLIP if real else SIM_CLIP
+    title = (f"{method} on {'real' if real else 'simulated'} data ({lo:.0f}-{hi:.0f} m"
+             f"{', lidar pixels, 150 px border crop' if real else ''})")
+    table = format_table(rows, title)
+    if args.json:
+        print(json.dumps({"method": method, "protocol": "real" if real else "sim", "clip_m": [lo, hi],
+                          "rows": {label: {k: (None if np.isnan(v) else v) for k, v in m.items()}
+                                   for label, m in rows}}, indent=2))
+    else:
+        print(table)
+    if args.out_png is not None:
+        write_png(args.out_png, text_picture(table))
+    return 0

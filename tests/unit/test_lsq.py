@@ -1,0 +1,102 @@
+import numpy as np
+import pytest
+from gatedepth.decoders import LsqDecoder, get_decoder, least_squares_for
+from gatedepth.gates import GateConfig, default_gates
+from gatedepth.lsq import scipy_fit
+from gatedepth.measurement import default_sensor, render_exposures
+from gatedepth.profiles import load_default_profiles, profiles_for
+
+QUANT_SIGMA = np.sqrt(1 / 12)
+
+
+def _ramp_scene(profiles, n=3000, peak_dn=900.0):
+    """Depth ramp 3-150 m; albedo per range so that the brightest slice reaches ~peak_dn (no saturation)."""
+    r = np.linspace(3, 150, n)
+    c = profiles(r)
+    albedo = np.clip(peak_dn / (2 * c.max(axis=1)), 0, 1)
+    return r, albedo, c
+
+
+def _informative(profiles, r, albedo):
+    """Ranges where 10-bit quantisation moves the least-squares range by < 3 cm (1 sigma): the slope
+    of the profiles across the albedo direction must be large enough."""
+    c = profiles(r)
+    dc = np.gradient(c, r, axis=0)
+    cc = (c * c).sum(1)
+    dperp = np.sqrt(np.maximum((dc * dc).sum(1) - (dc * c).sum(1) ** 2 / cc, 0))
+    return QUANT_SIGMA / (2 * albedo * dperp + 1e-12) < 0.03
+
+
+def test_noiseless_frames_are_inverted_within_0_1_m_where_profiles_are_informative():
+    p, s = load_default_profiles(), default_sensor()
+    r, albedo, _ = _ramp_scene(p)
+    z = render_exposures(r[None], albedo[None], 0.0, p, s, None)
+    depth, valid = LsqDecoder().decode(z[:3], z[3], default_gates())
+    inf = _informative(p, r, albedo)
+    assert inf[r < 80].mean() > 0.5  # most of the paper's range is informative with these profiles
+    assert valid[0, inf].all()
+    assert np.abs(depth[0, inf] - r[inf]).max() < 0.1
+
+
+def test_fit_agrees_with_scipy_levenberg_marquardt_on_noisy_pixels():
+    p, s = load_default_profiles(), default_sensor()
+    r, albedo, _ = _ramp_scene(p, n=400, peak_dn=600)
+    rng = np.random.default_rng(3)
+    z = render_exposures(r[None], albedo[None], 30.0, p, s, rng)
+    solver = least_squares_for(p)
+    zz = (z[:3, 0].astype(np.float32) - np.float32([87, 70, 87])[:, None]) - (z[3, 0] - 87.0)
+    sel = np.arange(0, 400, 7)
+    mine, alpha, res_mine = solver.fit_points(np.ascontiguousarray(zz[:, sel]))
+    ref = scipy_fit(p, zz[:, sel].T)
+
+    def residual(rr, zk):
+        c = p(np.array(rr))
+        a = zk @ c / (c @ c)
+        return float(((zk - a * c) ** 2).sum())
+
+    res_ref = np.array([residual(ref[k], zz[:, j].astype(float)) for k, j in enumerate(sel)])
+    res_fast = np.array([residual(mine[k], zz[:, j].astype(float)) for k, j in enumerate(sel)])
+    # Same optimum (or a better one where scipy's local fit stops in a side minimum).
+    assert (res_fast <= res_ref * 1.01 + 0.5).all()
+    # Where the range is determined at all (beyond ~122 m only slice 2 sees light, so the residual is
+    # flat in r), both land on the same range.
+    determined = r[sel] < 115
+    close = np.abs(mine - ref) < 0.05
+    assert close[determined].mean() > 0.95
+
+
+def test_non_illuminated_and_negative_albedo_pixels_are_invalid():
+    p, s = load_default_profiles(), default_sensor()
+    depth = np.array([[0.0, 20.0, 20.0]])
+    albedo = np.array([[0.5, 0.01, 0.6]])
+    z = render_exposures(depth, albedo, 200.0, p, s, None)
+    d, valid = LsqDecoder().decode(z[:3], z[3], default_gates())
+    assert not valid[0, 0] and not valid[0, 1] and valid[0, 2]
+    assert d[0, 0] == 0 and d[0, 2] == pytest.approx(20.0, abs=0.1)
+    # Slices below the ambient: a negative albedo would be needed.
+    slices = np.array([[[87 + 10]], [[70 + 80]], [[87 + 10]]], np.uint16)
+    amb = np.array([[87 + 100]], np.uint16)
+    _, valid = LsqDecoder().decode(slices, amb, default_gates())
+    assert not valid[0, 0]
+
+
+def test_decoding_uses_the_profiles_of_the_frames_gate_settings():
+    s = default_sensor()
+    base = default_gates()
+    moved = GateConfig.from_ring_fields([[f[0] + 30, *f[1:]] for f in base.as_ring_fields()], 4)
+    pm = profiles_for(moved)
+    r, albedo, _ = _ramp_scene(pm, n=800)
+    z = render_exposures(r[None], albedo[None], 0.0, pm, s, None)
+    dec = get_decoder("lsq")
+    d_right, _ = dec.decode(z[:3], z[3], moved)
+    d_wrong, _ = dec.decode(z[:3], z[3], base)
+    inf = _informative(pm, r, albedo)
+    assert np.abs(d_right[0, inf] - r[inf]).max() < 0.1
+    assert np.median(np.abs(d_wrong[0, inf] - r[inf])) > 2.0  # 30 ns = 4.5 m of shift
+
+
+def test_unknown_decoder_is_a_clear_error():
+    from gatedepth.decoders import DecoderUnavailable
+
+    with pytest.raises(DecoderUnavailable, match="unknown decoder 'nope'"):
+        get_decoder("nope")
