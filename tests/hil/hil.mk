@@ -1,5 +1,19 @@
-# HIL rig rules (owned by the HIL work). Placeholder until it lands.
-.PHONY: hil test-hil bench-hil
-hil: setup ## run the HIL scenarios in the QEMU rig
-test-hil: setup
-bench-hil: setup
+# HIL rig rules (tests/hil, runtime/gatedepth/rig). The rig VM boots Debian's stock kernel under
+# QEMU (TCG here) with the real gatedd; see tests/hil/README.md.
+#   make hil-setup        kernel + gpio-sim + initramfs into .cache/rig (cached, rebuilt on change)
+#   make test-hil         the scenarios (what CI runs)
+#   make bench-hil        throughput / latency / CPU / drops; HIL_BENCH_SECONDS=600 for the 10-min run
+HIL_BENCH_SECONDS ?= 60
+HIL_PYTEST := $(PY) -m pytest -q -p no:cacheprovider -rs
+
+.PHONY: hil hil-setup test-hil bench-hil
+hil-setup: setup ## fetch Debian's kernel, build gpio-sim and the rig initramfs (cached in .cache/rig)
+	$(PY) -c "from gatedepth.rig.initramfs import prepare; k, i = prepare('amd64'); print('rig:', k.image, i)"
+
+hil: setup hil-setup firmware ## run the HIL scenarios in the QEMU rig (VM + real gatedd + simulated camera)
+	nice $(HIL_PYTEST) tests/hil
+
+test-hil: hil
+
+bench-hil: setup hil-setup firmware ## HIL rig speed: frame sets/s per stage, latency, CPU, drops (HIL_BENCH_SECONDS)
+	nice $(PY) -m gatedepth.rig.bench --seconds $(HIL_BENCH_SECONDS) --out $(ROOT)/out/bench/hil

@@ -20,7 +20,7 @@ from gatedepth.rig.kernel import CACHE_DIR, Kernel, KernelError, build_gpio_sim,
 # Load order matters only through dependencies, which module_closure resolves.
 RIG_MODULES = [
     "configfs", "virtio_pci", "virtio_console", "9pnet_virtio", "9p",
-    "can", "can-raw", "can-dev", "vcan", "slcan", "gpio-sim",
+    "can", "can-raw", "can-dev", "can-gw", "vcan", "slcan", "gpio-sim",
 ]
 BUSYBOX = Path("/bin/busybox")
 

@@ -46,6 +46,17 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
+def tcp_listening(port: int) -> bool:
+    """Whether something listens on 127.0.0.1:port (without connecting: QEMU's chardev
+    servers take one client)."""
+    want = f"0100007F:{port:04X}"
+    try:
+        lines = Path("/proc/net/tcp").read_text().splitlines()[1:]
+    except OSError:
+        return True
+    return any(f[1] == want and f[3] == "0A" for f in (ln.split() for ln in lines))
+
+
 @dataclass
 class ShmRegion:
     """A host /dev/shm file shared with the guest as an ivshmem-plain PCI device."""
@@ -129,7 +140,8 @@ class RigVm:
         # QEMU creates the UNIX sockets and TCP listeners before the guest runs.
         deadline = time.monotonic() + 10
         sockets = [self.port_socket(n) for n in self.config.ports]
-        while time.monotonic() < deadline and not all(s.exists() for s in sockets):
+        while time.monotonic() < deadline and not (all(s.exists() for s in sockets)
+                                                   and all(map(tcp_listening, self.can_ports))):
             if self.proc.poll() is not None:
                 raise RuntimeError(f"qemu exited rc={self.proc.returncode}:\n{self.text()}")
             time.sleep(0.02)

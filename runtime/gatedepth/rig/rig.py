@@ -1,0 +1,311 @@
+"""The whole HIL rig: the VM (real SocketCAN + gpio-sim), the simulated camera, the vehicle
+simulator and the channels between them; used by the HIL tests, ``gatedepth demo`` and
+``gatedepth record``.
+
+    with Rig(work) as rig:                      # boots the VM, camera + vehicle running
+        rig.start_daemon(gatedd_args(rig))      # gatedd under the guest supervisor
+        ...rig.ring_path (host /dev/shm file of the frame ring), rig.agent.run("gpio_get 0")
+
+Host <-> guest map (see vm.py): CAN line 0 = the vehicle simulator, line 1 = the CAN tool
+(``rig.can_channel(1)``), line 2 = the rig's monitor (status, candump log); virtio ports
+gd.camera (camera control), gd.agent (commands), gd.events (gpio watcher); ivshmem 0x10 =
+camera pixels, 0x11 = frame ring.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import socket
+import subprocess
+import threading
+import time
+from pathlib import Path
+from types import TracebackType
+
+import can
+
+from gatedepth import REPO_ROOT
+from gatedepth.rig.camera_proto import layout
+from gatedepth.rig.camera_server import CameraServer, FrameSource
+from gatedepth.rig.kernel import CACHE_DIR
+from gatedepth.rig.vehicle import VehicleSim
+from gatedepth.rig.vm import RigVm, ShmRegion, VmConfig
+
+GUEST_DIR = Path(__file__).resolve().parent / "guest"
+GPIO_LINES = ("laser_en", "trigger", "illum_fault")
+CAM_SLOT, RING_SLOT = 0x10, 0x11
+RING_REGION = 64 << 20  # >= GD_RING_TOTAL_SIZE, a power of two (ivshmem)
+
+
+def pow2_at_least(n: int) -> int:
+    p = 1
+    while p < n:
+        p <<= 1
+    return p
+
+
+def build_gpio_watch(cache: Path = CACHE_DIR) -> Path:
+    src = GUEST_DIR / "gpio_watch.c"
+    out = cache / "guest" / "gpio_watch"
+    if out.exists() and out.stat().st_mtime >= src.stat().st_mtime:
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    subprocess.run(["gcc", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror", "-o", str(out), str(src)],
+                   check=True)
+    return out
+
+
+class LineChannel:
+    """Line-oriented client of one of QEMU's virtio-serial UNIX sockets, lines time-stamped."""
+
+    def __init__(self, path: Path, on_line: object = None) -> None:
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.sock.connect(str(path))
+        self.lines: list[tuple[int, str]] = []
+        self.cond = threading.Condition()
+        self._on_line = on_line
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        buf = b""
+        while True:
+            try:
+                chunk = self.sock.recv(4096)
+            except OSError:
+                return
+            if not chunk:
+                return
+            buf += chunk
+            now = time.monotonic_ns()
+            while b"\n" in buf:
+                raw, buf = buf.split(b"\n", 1)
+                line = raw.decode(errors="replace")
+                if self._on_line is not None:
+                    self._on_line(now, line)  # type: ignore[operator]
+                with self.cond:
+                    self.lines.append((now, line))
+                    if len(self.lines) > 100000:
+                        del self.lines[:50000]
+                    self.cond.notify_all()
+
+    def send(self, line: str) -> None:
+        self.sock.sendall(line.encode() + b"\n")
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)
+        self.sock.close()
+
+
+class Agent:
+    """Runs shell commands in the guest (rig-agent.sh)."""
+
+    def __init__(self, path: Path) -> None:
+        self.chan = LineChannel(path)
+        self._id = 0
+        self._lock = threading.Lock()
+
+    def run(self, cmd: str, timeout: float = 30.0, check: bool = True) -> tuple[int, str]:
+        with self._lock:
+            self._id += 1
+            rid = f"r{self._id}"
+        with self.chan.cond:
+            start = len(self.chan.lines)
+        self.chan.send(f"{rid} {cmd}")
+        deadline = time.monotonic() + timeout
+        out: list[str] = []
+        seen = start
+        with self.chan.cond:
+            while True:
+                for _, line in self.chan.lines[seen:]:
+                    if line.startswith(f"{rid} | "):
+                        out.append(line[len(rid) + 3:])
+                    elif line.startswith(f"{rid} rc="):
+                        rc = int(line.split("=", 1)[1])
+                        if check and rc != 0:
+                            raise RuntimeError(f"guest command {cmd!r} failed rc={rc}:\n" + "\n".join(out))
+                        return rc, "\n".join(out)
+                seen = len(self.chan.lines)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"guest command {cmd!r}: no answer in {timeout} s")
+                self.chan.cond.wait(min(left, 0.2))
+
+
+class GpioEvents:
+    """The laser-enable line as the gpio watcher in the guest reports it."""
+
+    def __init__(self, path: Path) -> None:
+        self.events: list[tuple[int, int, int]] = []  # (host mono ns received, value, guest mono ns)
+        self.cond = threading.Condition()
+        self.chan = LineChannel(path, self._line)
+
+    def _line(self, host_ns: int, line: str) -> None:
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == "GPIO":
+            with self.cond:
+                self.events.append((host_ns, int(parts[1]), int(parts[2])))
+                if len(self.events) > 200000:
+                    del self.events[:100000]
+                self.cond.notify_all()
+
+    def value(self) -> int | None:
+        with self.cond:
+            return self.events[-1][1] if self.events else None
+
+    def since(self, host_ns: int) -> list[tuple[int, int, int]]:
+        with self.cond:
+            return [e for e in self.events if e[0] >= host_ns]
+
+    def wait_value(self, value: int, timeout: float, after_ns: int = 0) -> tuple[int, int, int]:
+        """The first report of ``value`` received after ``after_ns`` (host mono)."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                for e in self.events:
+                    if e[0] >= after_ns and e[1] == value:
+                        return e
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"laser line never read {value} in {timeout} s")
+                self.cond.wait(min(left, 0.1))
+
+
+class Monitor(can.Listener):
+    """Every frame on the rig's monitor line, time-stamped on the host."""
+
+    def __init__(self) -> None:
+        self.frames: list[can.Message] = []
+        self.cond = threading.Condition()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        msg.timestamp = time.time()
+        with self.cond:
+            self.frames.append(msg)
+            if len(self.frames) > 500000:
+                del self.frames[:250000]
+            self.cond.notify_all()
+
+    def since(self, t: float, can_id: int | None = None) -> list[can.Message]:
+        with self.cond:
+            return [m for m in self.frames
+                    if m.timestamp >= t and (can_id is None or m.arbitration_id == can_id)]
+
+
+class Rig:
+    """Boot the rig VM with camera, vehicle and monitor attached."""
+
+    def __init__(self, work: Path, source: FrameSource | None = None, can_lines: int = 3,
+                 speed_kph: float = 36.0, drift_ppm: float = 25.0) -> None:
+        self.work = Path(work).resolve()
+        self.source = source
+        self.can_lines = can_lines
+        self.speed_kph = speed_kph
+        self.drift_ppm = drift_ppm
+        tag = f"gd-rig-{os.getpid()}-{int(time.time() * 1000) % 100000}"
+        lay = layout()
+        self.cam_region = ShmRegion(Path(f"/dev/shm/{tag}-cam"), pow2_at_least(lay.region_size), CAM_SLOT)
+        self.ring_region = ShmRegion(Path(f"/dev/shm/{tag}-ring"), RING_REGION, RING_SLOT)
+        self.vm: RigVm | None = None
+        self.camera: CameraServer | None = None
+        self.vehicle: VehicleSim | None = None
+        self.agent: Agent | None = None
+        self.gpio: GpioEvents | None = None
+        self.monitor = Monitor()
+        self._buses: list[can.BusABC] = []
+        self._notifier: can.Notifier | None = None
+        self.boot_seconds = 0.0
+
+    # Paths the daemon uses inside the guest.
+    guest_camera_pixels = f"/sys/bus/pci/devices/0000:00:{CAM_SLOT:02x}.0/resource2"
+    guest_ring = f"/sys/bus/pci/devices/0000:00:{RING_SLOT:02x}.0/resource2"
+
+    @property
+    def ring_path(self) -> Path:
+        return self.ring_region.path
+
+    def can_channel(self, line: int) -> str:
+        assert self.vm is not None
+        return f"socket://127.0.0.1:{self.vm.can_ports[line]}"
+
+    def guest_port(self, name: str) -> str:
+        assert self.agent is not None
+        return self.agent.run(f"port {name}")[1].strip()
+
+    def start(self, timeout: float = 120.0) -> Rig:
+        t0 = time.monotonic()
+        if self.work.exists():
+            shutil.rmtree(self.work)
+        self.work.mkdir(parents=True)
+        watch = build_gpio_watch()
+        (self.work / "rig.env").write_text(
+            f"CAN_LINES={self.can_lines}\nGPIO_LINES='{' '.join(GPIO_LINES)}'\nWATCH_LINE=0\n"
+            f"WATCH_BIN={watch}\n")
+        if self.source is None:
+            self.source = FrameSource()
+        cfg = VmConfig(run=str(GUEST_DIR / "rig-guest.sh"), work=self.work, can_lines=self.can_lines,
+                       ports=["gd.camera", "gd.agent", "gd.events"],
+                       shm={"cam": self.cam_region, "ring": self.ring_region})
+        self.vm = RigVm(cfg)
+        self.vm.start()
+        # Attach at once: QEMU drops guest output while no client holds a line.
+        self.camera = CameraServer(self.cam_region.path, self.source)
+        self.camera.connect_unix(self.vm.port_socket("gd.camera"))
+        self.gpio = GpioEvents(self.vm.port_socket("gd.events"))
+        for line in range(self.can_lines):
+            if line == 1:  # the tool's line: opened by the tool itself
+                self._buses.append(None)  # type: ignore[arg-type]
+                continue
+            self._buses.append(can.Bus(interface="slcan", channel=self.can_channel(line),
+                                       sleep_after_open=0.05))
+        self.vm.wait_for("RIG-READY", timeout)
+        self.agent = Agent(self.vm.port_socket("gd.agent"))
+        self.agent.run("true")
+        self.vehicle = VehicleSim(self._buses[0], speed_kph=self.speed_kph, drift_ppm=self.drift_ppm).start()
+        if self.can_lines > 2:
+            self._notifier = can.Notifier(self._buses[2], [self.monitor], timeout=0.1)
+        self.boot_seconds = time.monotonic() - t0
+        return self
+
+    def stop(self) -> int | None:
+        rc = None
+        if self.vehicle is not None:
+            self.vehicle.stop()
+        if self._notifier is not None:
+            self._notifier.stop()
+        if self.vm is not None and self.agent is not None and self.vm.proc and self.vm.proc.poll() is None:
+            try:
+                self.agent.run("unsupervise gatedd", timeout=10, check=False)
+                self.agent.chan.send("bye exit 0")
+                rc = self.vm.wait(30)
+            except (TimeoutError, RuntimeError):
+                rc = None
+        for b in self._buses:
+            if b is not None:
+                b.shutdown()
+        if self.camera is not None:
+            self.camera.close()
+        if self.vm is not None:
+            self.vm.cleanup()
+        return rc
+
+    def __enter__(self) -> Rig:
+        return self.start()
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()
+
+    # --- the daemon ---------------------------------------------------------------------------
+    def start_daemon(self, args: list[str], binary: Path | None = None) -> None:
+        """gatedd (host-built, run from the read-only host tree) under the guest supervisor."""
+        assert self.agent is not None
+        exe = binary or REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
+        cmd = " ".join([str(exe), *args])
+        self.agent.run(f"supervise gatedd {cmd}")
+
+    def daemon_log(self) -> str:
+        p = self.work / "gatedd.log"
+        return p.read_text(errors="replace") if p.exists() else ""
