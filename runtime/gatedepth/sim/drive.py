@@ -7,9 +7,9 @@ import math
 import numpy as np
 
 from gatedepth.sim.camera import Camera
-from gatedepth.sim.randomize import Jitter, frame_jitter
+from gatedepth.sim.randomize import NOMINAL, Jitter, frame_jitter
 from gatedepth.sim.raster import cast
-from gatedepth.sim.scene import Material, Scene
+from gatedepth.sim.scene import Material, Primitive, Scene
 from gatedepth.sim.shade import shade
 from gatedepth.sim.shadow import DEFAULT_OFFSET_M, beam_pattern, illuminated
 from gatedepth.sim.weather import fog_attenuation
@@ -66,41 +66,51 @@ class Drive:
         return frame_jitter(self.seed, t, enabled=self.randomize)
 
     def scene_at(self, t: float) -> Scene:
-        cam = self.camera
         origin = self.origin_at(t)
         prims = self.world.primitives(origin[2], t, self.far)
-        hits = cast(prims, cam, origin, self.far)
-        sh = shade(hits, prims, cam, origin)
-        sky = hits.index < 0
-        depth = np.where(sky, 0.0, hits.depth).astype(np.float32)
-        lit = illuminated(prims, cam, origin, self.offset, hits.index, sh.x, sh.y, sh.z, self.far) \
-            if self.shadows else ~sky
-        j = self.jitter_at(t)
-        albedo_tex = sh.albedo * np.float32(j.albedo_scale)
-        # Effective laser reflectance: Lambertian at the incidence angle, retro-reflectors return
-        # much more, and nothing where the illuminator cannot see the point.
-        refl = albedo_tex * (sh.cosine + sh.retro * np.float32(j.retro_scale))
-        beam = beam_pattern(sh.x - (origin[0] + self.offset[0]), sh.y - (origin[1] + self.offset[1]),
-                            sh.z - (origin[2] + self.offset[2]))
-        refl = np.where(lit, refl * beam, np.float32(0.0)).astype(np.float32)
-        amb_level = np.float32(self.ambient_dn * j.ambient_scale)
-        # Sky: brighter towards the horizon. Surfaces: diffuse sky light, x2 for the hemisphere.
-        elev = np.maximum(cam.ray_y, 0.0).astype(np.float32)[:, None]
-        sky_dn = amb_level * (0.75 + 0.5 * np.exp(-elev / 0.08))
-        ambient = np.where(sky, sky_dn, amb_level * 2.0 * albedo_tex * sh.sky_view)
-        if self.night:
-            ambient = ambient + sh.emission * np.float32(j.ambient_scale)
-            lit_windows = (sh.material == Material.WINDOW) & (_cell_hash(sh.x + sh.z, sh.y) < 0.15)
-            ambient = np.where(lit_windows, ambient + np.float32(120.0), ambient)
-        att = None
-        if self.fog > 0:
-            att = fog_attenuation(depth * cam.ray_norm, self.fog)
-            # Ambient light is scattered too: objects fade into a veil of sky light.
-            ambient = ambient * att + sky_dn * (1.0 - att) * np.where(sky, 0.0, 1.0)
-        return Scene(depth=depth, albedo=refl, ambient=ambient.astype(np.float32), material=sh.material,
-                     lit=lit, camera=cam, origin=origin, t=t, night=self.night, fog=self.fog,
-                     attenuation=att, meta={"seed": self.seed, "jitter": j, "ambient_dn": float(amb_level),
-                                            "primitives": len(prims)})
+        scene = compose_scene(prims, self.camera, origin, night=self.night, ambient_dn=self.ambient_dn,
+                              jitter=self.jitter_at(t), offset=self.offset, shadows=self.shadows,
+                              far=self.far, fog=self.fog, t=t)
+        scene.meta["seed"] = self.seed
+        return scene
+
+
+def compose_scene(prims: list[Primitive], cam: Camera, origin: tuple[float, float, float], *,
+                  night: bool = True, ambient_dn: float = 100.0, jitter: Jitter = NOMINAL,
+                  offset: tuple[float, float, float] = DEFAULT_OFFSET_M, shadows: bool = True,
+                  far: float = FAR_M, fog: float = 0.0, t: float = 0.0) -> Scene:
+    """Ray cast and shade ``prims`` seen from ``origin``: depth, laser reflectance, ambient."""
+    hits = cast(prims, cam, origin, far)
+    sh = shade(hits, prims, cam, origin)
+    sky = hits.index < 0
+    depth = np.where(sky, 0.0, hits.depth).astype(np.float32)
+    lit = illuminated(prims, cam, origin, offset, hits.index, sh.x, sh.y, sh.z, far) if shadows else ~sky
+    j = jitter
+    albedo_tex = sh.albedo * np.float32(j.albedo_scale)
+    # Effective laser reflectance: Lambertian at the incidence angle, retro-reflectors return
+    # much more, shaped by the flood beam, and nothing where the illuminator cannot see the point.
+    refl = albedo_tex * (sh.cosine + sh.retro * np.float32(j.retro_scale))
+    beam = beam_pattern(sh.x - (origin[0] + offset[0]), sh.y - (origin[1] + offset[1]),
+                        sh.z - (origin[2] + offset[2]))
+    refl = np.where(lit, refl * beam, np.float32(0.0)).astype(np.float32)
+    amb_level = np.float32(ambient_dn * j.ambient_scale)
+    # Sky: brighter towards the horizon. Surfaces: diffuse sky light, x2 for the hemisphere.
+    elev = np.maximum(cam.ray_y, 0.0).astype(np.float32)[:, None]
+    sky_dn = amb_level * (0.75 + 0.5 * np.exp(-elev / 0.08))
+    ambient = np.where(sky, sky_dn, amb_level * 2.0 * albedo_tex * sh.sky_view)
+    if night:
+        ambient = ambient + sh.emission * np.float32(j.ambient_scale)
+        lit_windows = (sh.material == Material.WINDOW) & (_cell_hash(sh.x + sh.z, sh.y) < 0.15)
+        ambient = np.where(lit_windows, ambient + np.float32(120.0), ambient)
+    att = None
+    if fog > 0:
+        att = fog_attenuation(depth * cam.ray_norm, fog)
+        # Ambient light crosses the fog once: objects fade into a veil of sky light.
+        one_way = np.sqrt(att)
+        ambient = np.where(sky, ambient, ambient * one_way + sky_dn * (1.0 - one_way))
+    return Scene(depth=depth, albedo=refl, ambient=ambient.astype(np.float32), material=sh.material,
+                 lit=lit, camera=cam, origin=origin, t=t, night=night, fog=fog, attenuation=att,
+                 meta={"jitter": j, "ambient_dn": float(amb_level), "primitives": len(prims)})
 
 
 def _cell_hash(a: np.ndarray, b: np.ndarray) -> np.ndarray:

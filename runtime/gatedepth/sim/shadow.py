@@ -33,13 +33,15 @@ def beam_pattern(rx: np.ndarray, ry: np.ndarray, rz: np.ndarray) -> np.ndarray:
 
 def illuminated(prims: list[Primitive], cam: Camera, origin: tuple[float, float, float],
                 offset: tuple[float, float, float], index: np.ndarray, x: np.ndarray, y: np.ndarray,
-                z: np.ndarray, far: float, scale: float = 0.5, margin: int = 48) -> np.ndarray:
+                z: np.ndarray, far: float, scale: float | None = None, margin: int = 48) -> np.ndarray:
     """(H, W) bool: the surface point seen by each pixel is visible from the illuminator.
 
     Primitives are convex, so a point is always lit by its own primitive's front; another
     primitive shadows it only if it is nearer to the illuminator along the same ray (with a
     small relative bias against sampling error of the lower-resolution map)."""
     lx, ly, lz = (origin[i] + offset[i] for i in range(3))
+    if scale is None:  # half resolution at full HD, full resolution for small training crops
+        scale = min(1.0, 640.0 / cam.width)
     sc = cam.scaled(scale)
     sc = replace(sc, width=sc.width + 2 * margin, height=sc.height + 2 * margin,
                  cx=sc.cx + margin, cy=sc.cy + margin)
