@@ -1,0 +1,278 @@
+"""The emulated arm64 ECU: Debian's arm64 kernel under qemu-system-aarch64 (-M virt, TCG), a
+busybox initramfs that is the ECU's platform (hw/update's boot, install and health scripts,
+openssl, can-utils, libgpiod tools, the glibc gatedd needs) and the partitioned disk of
+``gdflash.disk``. No network: bundles come in over a read-only 9p share, results go out on the
+serial console as "ECU-..." lines; a test cuts the power by killing QEMU when a line appears.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gdflash import CACHE, HW_UPDATE, FlashError, run
+
+# arm64 Debian packages of the ECU's userland, fetched with apt-get download.
+USERLAND_DEBS = ("busybox-static", "openssl", "libssl3", "can-utils", "gpiod", "libgpiod2")
+TOOLS = ("usr/bin/openssl", "usr/bin/candump", "usr/bin/cansend", "usr/bin/gpioget", "usr/bin/gpioinfo")
+MODULES = (
+    "virtio_pci",
+    "virtio_blk",
+    "crc32c_generic",
+    "ext4",
+    "9pnet_virtio",
+    "9p",
+    "can",
+    "can_raw",
+    "vcan",
+)
+LIB_DIRS = ("/usr/aarch64-linux-gnu/lib", "/usr/lib/aarch64-linux-gnu")
+CONSOLE_MARK = "ECU-"
+
+
+def _apt_download(name: str, debs: Path) -> Path:
+    debs.mkdir(parents=True, exist_ok=True)
+    found = sorted(debs.glob(f"{name}_*_arm64.deb"), key=lambda p: p.stat().st_mtime)
+    if not found:
+        run(["apt-get", "download", "-q", f"{name}:arm64"], cwd=debs)
+        found = sorted(debs.glob(f"{name}_*_arm64.deb"), key=lambda p: p.stat().st_mtime)
+    if not found:
+        raise FlashError(f"apt-get download {name}:arm64 left no .deb in {debs}")
+    return found[-1]
+
+
+def userland(cache: Path = CACHE) -> Path:
+    """Unpacked arm64 userland debs (cached)."""
+    root = cache / "userland"
+    stamp = root / ".done"
+    if stamp.exists():
+        return root
+    shutil.rmtree(root, ignore_errors=True)
+    root.mkdir(parents=True)
+    for name in USERLAND_DEBS:
+        run(["dpkg", "-x", str(_apt_download(name, cache / "debs")), str(root)])
+    stamp.write_text("ok\n")
+    return root
+
+
+def _needed(elf: Path) -> list[str]:
+    out = run(["aarch64-linux-gnu-readelf", "-d", str(elf)])
+    return [line.split("[", 1)[1].split("]", 1)[0] for line in out.splitlines() if "(NEEDED)" in line]
+
+
+def lib_closure(elfs: list[Path], search: list[Path]) -> dict[str, Path]:
+    """soname -> file for every shared library the ELFs need, transitively."""
+    found: dict[str, Path] = {}
+    todo = [n for e in elfs for n in _needed(e)]
+    while todo:
+        name = todo.pop()
+        if name in found:
+            continue
+        for d in search:
+            if (d / name).exists():
+                found[name] = (d / name).resolve()
+                todo.extend(_needed(found[name]))
+                break
+        else:
+            raise FlashError(
+                f"shared library {name} (needed by the ECU userland or gatedd) not found in {search}"
+            )
+    return found
+
+
+@dataclass(frozen=True)
+class EcuImage:
+    kernel: Path
+    initrd: Path
+    release: str
+
+
+def _cpio(folder: Path, out: Path) -> None:
+    files = subprocess.run(
+        ["find", ".", "-mindepth", "1"], cwd=folder, capture_output=True, check=True
+    ).stdout
+    with out.open("wb") as f:
+        proc = subprocess.run(
+            ["cpio", "-o", "-H", "newc", "--owner", "0:0", "--quiet"],
+            cwd=folder,
+            input=files,
+            stdout=f,
+            stderr=subprocess.PIPE,
+        )
+    if proc.returncode != 0:
+        raise FlashError(f"cpio of {folder} failed: {proc.stderr.decode()[-500:]}")
+
+
+def build_image(keyring: Path, gatedd_elfs: list[Path], out: Path, cache: Path = CACHE) -> EcuImage:
+    """Kernel + initramfs for the emulated ECU, with ``keyring`` as its bundle trust anchor and the
+    shared libraries the given gatedd builds need. ~1 s once the downloads are cached."""
+    from gatedepth.rig.kernel import fetch_kernel, module_closure  # the HIL rig's kernel fetch
+
+    kernel = fetch_kernel("arm64")
+    ul = userland(cache)
+    stage = out / "initramfs"
+    shutil.rmtree(stage, ignore_errors=True)
+    for d in (
+        "bin",
+        "etc/gatedepth",
+        "usr/sbin",
+        "usr/lib/gatedepth",
+        "lib/aarch64-linux-gnu",
+        "usr/lib/ssl",
+    ):
+        (stage / d).mkdir(parents=True)
+    shutil.copy2(ul / "bin" / "busybox", stage / "bin" / "busybox")
+    (stage / "bin" / "sh").symlink_to("busybox")  # the scripts' interpreter; /init installs the rest
+    shutil.copy2(HW_UPDATE / "ecu-boot", stage / "init")
+    for tool in ("ecu-bootstate", "ecu-install", "ecu-verify-slot"):
+        shutil.copy2(HW_UPDATE / tool, stage / "usr" / "sbin" / tool)
+    shutil.copy2(HW_UPDATE / "health-check", stage / "usr" / "lib" / "gatedepth" / "health-check")
+    shutil.copy2(HW_UPDATE / "slots.conf", stage / "etc" / "gatedepth" / "slots.conf")
+    shutil.copy2(keyring, stage / "etc" / "gatedepth" / "keyring.pem")
+    (stage / "usr" / "lib" / "ssl" / "openssl.cnf").write_text("# empty: defaults\n")
+    tools = [ul / t for t in TOOLS]
+    for t in tools:
+        (stage / t.relative_to(ul)).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(t, stage / t.relative_to(ul))
+    search = [ul / "usr/lib/aarch64-linux-gnu", ul / "lib/aarch64-linux-gnu", *map(Path, LIB_DIRS)]
+    libs = lib_closure(tools + list(gatedd_elfs), search)
+    for soname, path in libs.items():
+        shutil.copy2(path, stage / "lib" / "aarch64-linux-gnu" / soname)
+    shutil.copy2(Path(LIB_DIRS[0]) / "ld-linux-aarch64.so.1", stage / "lib" / "ld-linux-aarch64.so.1")
+    mods = module_closure(kernel, list(MODULES))
+    for m in mods:
+        dst = stage / "lib" / "modules" / m
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(kernel.modules_dir / m, dst)
+    (stage / "etc" / "gatedepth" / "modules").write_text("".join(f"{m}\n" for m in mods))
+    initrd = out / "initrd.cpio"
+    _cpio(stage, initrd)
+    return EcuImage(kernel.image, initrd, kernel.release)
+
+
+@dataclass
+class Boot:
+    lines: list[str] = field(default_factory=list)
+    killed_at: str | None = None
+    rc: int | None = None
+    wall_s: float = 0.0
+    timed_out: bool = False
+
+    @property
+    def text(self) -> str:
+        return "\n".join(self.lines)
+
+    def marker(self, prefix: str) -> str | None:
+        """The first console line containing ``prefix`` (markers may follow escape codes)."""
+        for line in self.lines:
+            i = line.find(prefix)
+            if i >= 0:
+                return line[i:]
+        return None
+
+    def markers(self) -> list[str]:
+        return [line[line.find(CONSOLE_MARK) :] for line in self.lines if CONSOLE_MARK in line]
+
+
+@dataclass
+class Ecu:
+    image: EcuImage
+    disk: Path
+    bundles: Path  # shared read-only as /mnt/bundles
+    job_dir: Path  # shared as /mnt/job; job.sh there runs after boot
+    log: Path | None = None  # console transcript, appended per boot
+    memory_mib: int = 512
+
+    def command(self, cmdline: str) -> list[str]:
+        accel = (
+            "kvm" if os.access("/dev/kvm", os.R_OK | os.W_OK) and os.uname().machine == "aarch64" else "tcg"
+        )
+        return [
+            "qemu-system-aarch64",
+            "-M",
+            "virt",
+            "-cpu",
+            "cortex-a57",
+            "-smp",
+            "1",
+            "-m",
+            str(self.memory_mib),
+            "-accel",
+            accel,
+            "-display",
+            "none",
+            "-monitor",
+            "none",
+            "-serial",
+            "stdio",
+            "-nic",
+            "none",
+            "-no-reboot",
+            "-kernel",
+            str(self.image.kernel),
+            "-initrd",
+            str(self.image.initrd),
+            "-append",
+            cmdline,
+            "-drive",
+            f"if=none,id=disk,file={self.disk},format=raw,cache=writeback",
+            "-device",
+            "virtio-blk-pci,drive=disk",
+            "-fsdev",
+            f"local,id=job,path={self.job_dir},security_model=none",
+            "-device",
+            "virtio-9p-pci,fsdev=job,mount_tag=job",
+            "-fsdev",
+            f"local,id=bundles,path={self.bundles},security_model=none,readonly=on",
+            "-device",
+            "virtio-9p-pci,fsdev=bundles,mount_tag=bundles",
+        ]
+
+    def boot(
+        self,
+        job: str | None = None,
+        pause: str | None = None,
+        kill_at: str | None = None,
+        timeout: float = 240.0,
+    ) -> Boot:
+        """Power the ECU on once; returns when it powers off/reboots, is killed at the first console
+        line containing ``kill_at`` (an emulated power cut), or ``timeout`` passes."""
+        self.job_dir.mkdir(parents=True, exist_ok=True)
+        cmdline = "console=ttyAMA0 quiet panic=-1"
+        if job is not None:
+            (self.job_dir / "job.sh").write_text("#!/bin/sh\n" + job + "\n")
+            cmdline += " gd.job=1"
+        if pause:
+            cmdline += f" gd.pause={pause}"
+        result = Boot()
+        start = time.monotonic()
+        proc = subprocess.Popen(
+            self.command(cmdline), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+        )
+        timer = threading.Timer(timeout, proc.kill)
+        timer.start()
+        try:
+            assert proc.stdout is not None
+            for raw in proc.stdout:
+                line = raw.decode(errors="replace").rstrip("\r\n")
+                result.lines.append(line)
+                if kill_at and kill_at in line and result.killed_at is None:
+                    proc.kill()  # SIGKILL: nothing in the guest gets to flush
+                    result.killed_at = line
+        finally:
+            result.rc = proc.wait()
+            result.timed_out = not timer.is_alive() and result.killed_at is None and result.rc != 0
+            timer.cancel()
+            result.wall_s = time.monotonic() - start
+            if self.log:
+                with self.log.open("a") as f:
+                    f.write(
+                        f"=== boot job={job!r} pause={pause} kill_at={kill_at} rc={result.rc} "
+                        f"wall={result.wall_s:.1f}s\n{result.text}\n"
+                    )
+        return result

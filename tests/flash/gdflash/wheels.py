@@ -1,0 +1,112 @@
+"""The runtime as a wheel plus the aarch64 wheels it needs, fetched from PyPI for the ECU.
+
+``pip download --platform ... --only-binary=:all: --python-version 3.11`` resolves each of the
+runtime's dependencies (runtime/pyproject.toml, pinned to runtime/requirements.lock) for the
+target: Debian 12 arm64, glibc 2.36. ``manylinux2014_aarch64`` alone (glibc 2.17) misses the
+newer onnxruntime builds, which are tagged manylinux_2_27/2_28, so both tags are allowed. Each
+package is tried on its own so that one failure is reported by name, not a whole-set error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import shutil
+import subprocess
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gdflash import CACHE, REPO, FlashError, run
+
+PLATFORMS = ("manylinux2014_aarch64", "manylinux_2_28_aarch64")
+PYTHON_VERSION = "3.11"
+
+
+@dataclass
+class WheelSet:
+    folder: Path
+    wheels: list[Path] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)  # requirement -> pip's last error line
+
+
+def _name(req: str) -> str:
+    return re.split(r"[<>=!~\[; ]", req, maxsplit=1)[0].strip().lower().replace("_", "-")
+
+
+def runtime_requirements() -> list[str]:
+    """The runtime's dependencies pinned to the versions CI tests with."""
+    deps = tomllib.loads((REPO / "runtime" / "pyproject.toml").read_text())["project"]["dependencies"]
+    pins: dict[str, str] = {}
+    for line in (REPO / "runtime" / "requirements.lock").read_text().splitlines():
+        if "==" in line and not line.startswith("#"):
+            pins[_name(line)] = line.strip()
+    return [pins.get(_name(d), d) for d in deps]
+
+
+def fetch(requirements: list[str] | None = None, cache: Path = CACHE) -> WheelSet:
+    """Download (once, cached by the requirement list) the aarch64 wheel closure."""
+    reqs = requirements if requirements is not None else runtime_requirements()
+    key = hashlib.sha256("\n".join(reqs + list(PLATFORMS)).encode()).hexdigest()[:12]
+    folder = cache / f"wheels-aarch64-{key}"
+    report = folder / "failed.txt"
+    if (folder / "done").exists():
+        ws = WheelSet(folder, sorted(folder.glob("*.whl")))
+        for line in report.read_text().splitlines():
+            req, _, why = line.partition("\t")
+            ws.failed[req] = why
+        return ws
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    ws = WheelSet(folder)
+    platform_args = [a for p in PLATFORMS for a in ("--platform", p)]
+    for req in reqs:
+        cmd = [
+            sys.executable,
+            "-m",
+            "pip",
+            "download",
+            "-q",
+            "--disable-pip-version-check",
+            *platform_args,
+            "--only-binary=:all:",
+            "--python-version",
+            PYTHON_VERSION,
+            "-d",
+            str(folder),
+            req,
+        ]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("ERROR")]
+            ws.failed[req] = (errors[0] if errors else proc.stderr.strip()[-200:]).replace("\t", " ")
+    report.write_text("".join(f"{r}\t{w}\n" for r, w in ws.failed.items()))
+    (folder / "done").write_text("ok\n")
+    ws.wheels = sorted(folder.glob("*.whl"))
+    return ws
+
+
+def build_runtime_wheel(out: Path) -> Path:
+    """The gatedepth runtime as a pure-Python wheel (no network: setuptools from the venv)."""
+    out.mkdir(parents=True, exist_ok=True)
+    for old in out.glob("gatedepth-*.whl"):
+        old.unlink()
+    run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(out),
+            str(REPO / "runtime"),
+        ]
+    )
+    found = sorted(out.glob("gatedepth-*.whl"))
+    if not found:
+        raise FlashError(f"pip wheel left no gatedepth-*.whl in {out}")
+    return found[0]
