@@ -1,0 +1,251 @@
+/* CanTSyn time slave: Python-master vectors, every rejection path, sync state and time arithmetic. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <cmocka.h>
+
+#include "can_vectors.h"
+#include "gatedepth/can_codec.h"
+#include "gatedepth/crc8h2f.h"
+#include "gatedepth/timesync.h"
+
+#define MS 1000000ull
+#define S 1000000000ull
+
+static void crc_fill(uint8_t f[8], int sync)
+{
+	uint8_t seq = f[2] & 0x0Fu;
+	uint8_t id = sync ? gd_codec_tsyn_sync_data_id(seq) : gd_codec_tsyn_fup_data_id(seq);
+	uint8_t crc = gd_crc8h2f_update(f + 2, 6, 0xFF, 1);
+	f[1] = gd_crc8h2f_update(&id, 1, crc, 0);
+}
+
+static void make_sync(uint8_t f[8], uint8_t domain, uint8_t seq, uint32_t sec)
+{
+	f[0] = GD_TSYN_TYPE_SYNC;
+	f[2] = (uint8_t)(domain << 4 | (seq & 0xF));
+	f[3] = 0;
+	f[4] = (uint8_t)(sec >> 24), f[5] = (uint8_t)(sec >> 16), f[6] = (uint8_t)(sec >> 8), f[7] = (uint8_t)sec;
+	crc_fill(f, 1);
+}
+
+static void make_fup(uint8_t f[8], uint8_t domain, uint8_t seq, uint32_t ns, uint8_t ovs)
+{
+	f[0] = GD_TSYN_TYPE_FUP;
+	f[2] = (uint8_t)(domain << 4 | (seq & 0xF));
+	f[3] = ovs & 3u;
+	f[4] = (uint8_t)(ns >> 24), f[5] = (uint8_t)(ns >> 16), f[6] = (uint8_t)(ns >> 8), f[7] = (uint8_t)ns;
+	crc_fill(f, 0);
+}
+
+static struct gd_timesync *new_default(void)
+{
+	struct gd_timesync_params p;
+	gd_timesync_params_default(&p);
+	struct gd_timesync *ts = gd_timesync_new(&p);
+	assert_non_null(ts);
+	return ts;
+}
+
+/* One SYNC/FUP pair at (t_sync, t_fup) with counter seq. */
+static void pair(struct gd_timesync *ts, uint8_t seq, uint32_t sec, uint32_t ns, uint64_t t_sync, uint64_t t_fup)
+{
+	uint8_t f[8];
+	make_sync(f, 0, seq, sec);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, t_sync), GD_TSYN_OK_SYNC);
+	make_fup(f, 0, seq, ns, 0);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, t_fup), GD_TSYN_OK_FUP);
+}
+
+static void test_python_master_vectors(void **state)
+{
+	(void)state;
+	FILE *f = vec_open();
+	assert_non_null(f);
+	struct vec_line l;
+	int n = 0;
+	struct gd_timesync *ts = new_default();
+	while (vec_next(f, "tsyn", &l)) {
+		uint8_t sync[8], fup[8];
+		assert_int_equal(vec_hex(l.tok[1], sync, 8), 8);
+		assert_int_equal(vec_hex(l.tok[2], fup, 8), 8);
+		assert_int_equal(gd_timesync_handle(ts, sync, 8, vec_u64(l.tok[3])), GD_TSYN_OK_SYNC);
+		assert_int_equal(gd_timesync_handle(ts, fup, 8, vec_u64(l.tok[4])), GD_TSYN_OK_FUP);
+		uint64_t vt = 0;
+		assert_int_equal(gd_timesync_vehicle_time(ts, vec_u64(l.tok[5]), &vt), 0);
+		assert_int_equal(vt, vec_u64(l.tok[6]));
+		n++;
+	}
+	fclose(f);
+	gd_timesync_free(ts);
+	assert_true(n >= 10);
+}
+
+static void test_global_time_formula(void **state)
+{
+	(void)state;
+	struct gd_timesync *ts = new_default();
+	uint64_t vt;
+	assert_int_equal(gd_timesync_state(ts, 0), GD_SYNC_NEVER);
+	assert_int_equal(gd_timesync_vehicle_time(ts, 0, &vt), -1);
+	/* SYNC at 10 s local, FUP 7 ms later: global = 1000 s + 0.5 s + 7 ms at the FUP. */
+	pair(ts, 0, 1000, 500000000u, 10 * S, 10 * S + 7 * MS);
+	assert_int_equal(gd_timesync_vehicle_time(ts, 10 * S + 7 * MS, &vt), 0);
+	assert_int_equal(vt, 1000 * S + 500 * MS + 7 * MS);
+	assert_int_equal(gd_timesync_vehicle_time(ts, 11 * S, &vt), 0);
+	assert_int_equal(vt, 1001 * S + 500 * MS);
+	assert_int_equal(gd_timesync_vehicle_time(ts, 10 * S, &vt), 0); /* before the FUP */
+	assert_int_equal(vt, 1000 * S + 500 * MS);
+	assert_int_equal(gd_timesync_state(ts, 11 * S), GD_SYNC_SYNCED);
+	/* Overflow seconds: 2^32 s each. */
+	uint8_t f[8];
+	make_sync(f, 0, 1, 5);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, 20 * S), GD_TSYN_OK_SYNC);
+	make_fup(f, 0, 1, 0, 2);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, 20 * S + MS), GD_TSYN_OK_FUP);
+	assert_int_equal(gd_timesync_vehicle_time(ts, 20 * S + MS, &vt), 0);
+	assert_int_equal(vt, ((2ull << 32) + 5) * S + MS);
+	gd_timesync_free(ts);
+}
+
+static void test_sync_lost_after_timeout(void **state)
+{
+	(void)state;
+	struct gd_timesync *ts = new_default(); /* lost after 3 s */
+	pair(ts, 3, 100, 0, 1 * S, 1 * S + MS);
+	assert_int_equal(gd_timesync_state(ts, 1 * S + MS + 3 * S), GD_SYNC_SYNCED);
+	assert_int_equal(gd_timesync_state(ts, 1 * S + MS + 3 * S + 1), GD_SYNC_LOST);
+	uint64_t vt; /* still extrapolated, flagged by the state */
+	assert_int_equal(gd_timesync_vehicle_time(ts, 10 * S + MS, &vt), 0);
+	assert_int_equal(vt, 109 * S + MS); /* 100 s + 1 ms at the FUP, 9 s later */
+	/* After the loss any counter is accepted again, and sync comes back. */
+	pair(ts, 9, 200, 0, 10 * S, 10 * S + MS);
+	assert_int_equal(gd_timesync_state(ts, 10 * S + 2 * MS), GD_SYNC_SYNCED);
+	gd_timesync_free(ts);
+}
+
+static void test_bad_crc_rejected(void **state)
+{
+	(void)state;
+	struct gd_timesync *ts = new_default();
+	uint8_t f[8];
+	make_sync(f, 0, 0, 77);
+	for (unsigned bit = 0; bit < 64; bit++) {
+		if (bit < 8)
+			continue; /* a Type change is a type error, tested below */
+		uint8_t g[8];
+		memcpy(g, f, 8);
+		g[bit / 8] ^= (uint8_t)(1u << (bit % 8));
+		assert_int_equal(gd_timesync_handle(ts, g, 8, S), GD_TSYN_ERR_CRC);
+	}
+	assert_int_equal(gd_timesync_count(ts, GD_TSYN_ERR_CRC), 56);
+	/* A FUP's CRC uses the FUP list: a FUP secured with the SYNC list fails. */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S), GD_TSYN_OK_SYNC);
+	make_fup(f, 0, 0, 1, 0);
+	uint8_t id = gd_codec_tsyn_sync_data_id(0);
+	f[1] = gd_crc8h2f_update(&id, 1, gd_crc8h2f_update(f + 2, 6, 0xFF, 1), 0);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S + MS), GD_TSYN_ERR_CRC);
+	assert_int_equal(gd_timesync_state(ts, S + MS), GD_SYNC_NEVER);
+	gd_timesync_free(ts);
+}
+
+static void test_domain_type_dlc_filters(void **state)
+{
+	(void)state;
+	struct gd_timesync *ts = new_default();
+	uint8_t f[8];
+	make_sync(f, 3, 0, 77); /* other domain */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S), GD_TSYN_ERR_DOMAIN);
+	make_sync(f, 0, 0, 77);
+	assert_int_equal(gd_timesync_handle(ts, f, 7, S), GD_TSYN_ERR_DLC);
+	f[0] = 0x10; /* unsecured SYNC: this slave requires CRC */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S), GD_TSYN_ERR_TYPE);
+	assert_int_equal(gd_timesync_state(ts, S), GD_SYNC_NEVER);
+	gd_timesync_free(ts);
+
+	struct gd_timesync_params p;
+	gd_timesync_params_default(&p);
+	p.time_domain = 3;
+	ts = gd_timesync_new(&p);
+	assert_non_null(ts);
+	make_sync(f, 3, 0, 77);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S), GD_TSYN_OK_SYNC);
+	gd_timesync_free(ts);
+	p.time_domain = 16;
+	assert_null(gd_timesync_new(&p));
+	gd_timesync_params_default(&p);
+	p.max_seq_jump = 0;
+	assert_null(gd_timesync_new(&p));
+}
+
+static void test_sequence_counter_jump(void **state)
+{
+	(void)state;
+	struct gd_timesync *ts = new_default(); /* jump width 1 */
+	pair(ts, 14, 1, 0, 1 * S, 1 * S + MS);
+	pair(ts, 15, 2, 0, 2 * S, 2 * S + MS);
+	pair(ts, 0, 3, 0, 3 * S, 3 * S + MS); /* wraps 15 -> 0 */
+	uint8_t f[8];
+	make_sync(f, 0, 0, 4); /* repeated counter */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, 4 * S), GD_TSYN_ERR_SEQ_JUMP);
+	make_sync(f, 0, 2, 4); /* skipped one: jump 2 > 1 */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, 5 * S), GD_TSYN_ERR_SEQ_JUMP);
+	make_fup(f, 0, 2, 0, 0); /* its FUP has no pending SYNC */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, 5 * S + MS), GD_TSYN_ERR_FUP_NO_SYNC);
+	pair(ts, 3, 6, 0, 6 * S, 6 * S + MS); /* the next consecutive one resynchronises */
+	uint64_t vt;
+	assert_int_equal(gd_timesync_vehicle_time(ts, 6 * S + MS, &vt), 0);
+	assert_int_equal(vt, 6 * S + MS);
+	assert_int_equal(gd_timesync_count(ts, GD_TSYN_ERR_SEQ_JUMP), 2);
+	gd_timesync_free(ts);
+
+	struct gd_timesync_params p;
+	gd_timesync_params_default(&p);
+	p.max_seq_jump = 3;
+	ts = gd_timesync_new(&p);
+	pair(ts, 0, 1, 0, 1 * S, 1 * S + MS);
+	pair(ts, 3, 2, 0, 2 * S, 2 * S + MS);
+	make_sync(f, 0, 7, 3);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, 3 * S), GD_TSYN_ERR_SEQ_JUMP);
+	gd_timesync_free(ts);
+}
+
+static void test_fup_checks(void **state)
+{
+	(void)state;
+	struct gd_timesync *ts = new_default(); /* FUP timeout 100 ms */
+	uint8_t f[8];
+	make_fup(f, 0, 0, 0, 0);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S), GD_TSYN_ERR_FUP_NO_SYNC);
+	make_sync(f, 0, 0, 10);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S), GD_TSYN_OK_SYNC);
+	make_fup(f, 0, 1, 0, 0); /* wrong counter */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S + MS), GD_TSYN_ERR_FUP_SEQ);
+	make_fup(f, 0, 0, 1000000000u, 0); /* ns out of range */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S + MS), GD_TSYN_ERR_NSEC);
+	make_fup(f, 0, 0, 5, 0); /* too late */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S + 100 * MS + 1), GD_TSYN_ERR_FUP_TIMEOUT);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, S + 100 * MS + 2), GD_TSYN_ERR_FUP_NO_SYNC);
+	assert_int_equal(gd_timesync_state(ts, 2 * S), GD_SYNC_NEVER);
+	make_sync(f, 0, 1, 11);
+	assert_int_equal(gd_timesync_handle(ts, f, 8, 2 * S), GD_TSYN_OK_SYNC);
+	make_fup(f, 0, 1, 5, 0); /* just in time */
+	assert_int_equal(gd_timesync_handle(ts, f, 8, 2 * S + 100 * MS), GD_TSYN_OK_FUP);
+	assert_int_equal(gd_timesync_state(ts, 2 * S + 100 * MS), GD_SYNC_SYNCED);
+	assert_string_equal(gd_timesync_result_name(GD_TSYN_ERR_FUP_TIMEOUT), "fup_timeout");
+	gd_timesync_free(ts);
+}
+
+int main(void)
+{
+	const struct CMUnitTest tests[] = {
+		cmocka_unit_test(test_python_master_vectors),
+		cmocka_unit_test(test_global_time_formula),
+		cmocka_unit_test(test_sync_lost_after_timeout),
+		cmocka_unit_test(test_bad_crc_rejected),
+		cmocka_unit_test(test_domain_type_dlc_filters),
+		cmocka_unit_test(test_sequence_counter_jump),
+		cmocka_unit_test(test_fup_checks),
+	};
+	return cmocka_run_group_tests(tests, NULL, NULL);
+}
