@@ -47,7 +47,7 @@ int gd_v4l2_check_format(const struct v4l2_format *f, uint32_t width, uint32_t h
 void gd_v4l2_build_reqbufs(struct v4l2_requestbuffers *rb, uint32_t count);
 void gd_v4l2_build_buffer(struct v4l2_buffer *b, uint32_t index);
 /* Copy a captured frame into 10-bit values: Y10 as is (masked), Y16 shifted down by 6. */
-void gd_v4l2_convert(uint16_t *dst, const uint16_t *src, size_t pixels, uint32_t pixfmt,
-		     uint32_t bytesperline, uint32_t width);
+void gd_v4l2_convert(uint16_t *dst, const uint16_t *src, uint32_t width, uint32_t height, uint32_t bytesperline,
+		     uint32_t pixfmt);
 
 #endif /* GATEDEPTH_CAMERA_V4L2_H */

@@ -60,5 +60,7 @@ int gd_config_set(struct gd_daemon_config *c, const char *key, const char *value
 int gd_config_validate(const struct gd_daemon_config *c, char *err, size_t errlen);
 /* Print every key with its value in gatedd.conf syntax. */
 void gd_config_dump(const struct gd_daemon_config *c, FILE *out);
+/* One line per key with its meaning (for --help). */
+void gd_config_help_keys(FILE *out);
 
 #endif /* GATEDEPTH_CONFIG_H */

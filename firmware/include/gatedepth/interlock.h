@@ -45,7 +45,10 @@ void gd_interlock_frame(struct gd_interlock *il, uint64_t now_ns);
 /* Capturing or not (the camera stall condition only applies while capturing). */
 void gd_interlock_capturing(struct gd_interlock *il, int capturing, uint64_t now_ns);
 void gd_interlock_feed(struct gd_interlock *il, uint64_t now_ns);
-/* Set or clear an externally decided bit (GD_FAULT_CAMERA_ERROR, _SYNC_LOST, _LASER_INHIBIT_CMD). */
+/*
+ * Set or clear an externally decided bit (GD_FAULT_CAMERA_ERROR, _SYNC_LOST,
+ * _LASER_INHIBIT_CMD); GD_FAULT_GPIO_READBACK can only be set (latched).
+ */
 void gd_interlock_set(struct gd_interlock *il, uint32_t bit, int on);
 /* Clear latched faults (GPIO read-back): on a standby mode command. */
 void gd_interlock_reset_latched(struct gd_interlock *il);

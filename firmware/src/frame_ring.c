@@ -1,0 +1,308 @@
+/* Frame ring producer (layout: frame_ring.h): per-slot seqlock, never blocks on readers. */
+#define _GNU_SOURCE
+#include "gatedepth/frame_ring_writer.h"
+
+#include <dirent.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/random.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "gatedepth/monotime.h"
+
+/* The structs below mirror frame_ring.h; every offset is checked against it. */
+struct ring_header {
+	uint32_t magic, version, header_size, slot_count, slot_size, width, height, images, producer_pid, reserved0;
+	_Atomic uint64_t last_seq;
+	uint64_t session;
+};
+
+struct slot_header {
+	_Atomic uint64_t seqlock;
+	uint64_t frame_seq;
+	int64_t vehicle_time_ns;
+	int64_t mono_time_ns;
+	uint32_t config_id;
+	uint32_t flags;
+	int64_t exposure_mono_ns[GD_RING_IMAGES];
+	uint32_t gates[GD_GATED_SLICES][GD_SLOT_GATE_FIELDS];
+};
+
+_Static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the ring is little-endian");
+_Static_assert(ATOMIC_LLONG_LOCK_FREE == 2, "64-bit atomics must be lock-free (shared with other processes)");
+_Static_assert(sizeof(_Atomic uint64_t) == 8, "atomic u64 size");
+_Static_assert(offsetof(struct ring_header, magic) == GD_RING_OFF_MAGIC, "magic");
+_Static_assert(offsetof(struct ring_header, version) == GD_RING_OFF_VERSION, "version");
+_Static_assert(offsetof(struct ring_header, header_size) == GD_RING_OFF_HEADER_SIZE, "header_size");
+_Static_assert(offsetof(struct ring_header, slot_count) == GD_RING_OFF_SLOT_COUNT, "slot_count");
+_Static_assert(offsetof(struct ring_header, slot_size) == GD_RING_OFF_SLOT_SIZE, "slot_size");
+_Static_assert(offsetof(struct ring_header, width) == GD_RING_OFF_WIDTH, "width");
+_Static_assert(offsetof(struct ring_header, height) == GD_RING_OFF_HEIGHT, "height");
+_Static_assert(offsetof(struct ring_header, images) == GD_RING_OFF_IMAGES, "images");
+_Static_assert(offsetof(struct ring_header, producer_pid) == GD_RING_OFF_PRODUCER_PID, "producer_pid");
+_Static_assert(offsetof(struct ring_header, reserved0) == GD_RING_OFF_RESERVED0, "reserved0");
+_Static_assert(offsetof(struct ring_header, last_seq) == GD_RING_OFF_LAST_SEQ, "last_seq");
+_Static_assert(offsetof(struct ring_header, session) == GD_RING_OFF_SESSION, "session");
+_Static_assert(sizeof(struct ring_header) <= GD_RING_HEADER_SIZE, "ring header fits");
+_Static_assert(offsetof(struct slot_header, seqlock) == GD_SLOT_OFF_SEQLOCK, "seqlock");
+_Static_assert(offsetof(struct slot_header, frame_seq) == GD_SLOT_OFF_FRAME_SEQ, "frame_seq");
+_Static_assert(offsetof(struct slot_header, vehicle_time_ns) == GD_SLOT_OFF_VEHICLE_TIME_NS, "vehicle_time");
+_Static_assert(offsetof(struct slot_header, mono_time_ns) == GD_SLOT_OFF_MONO_TIME_NS, "mono_time");
+_Static_assert(offsetof(struct slot_header, config_id) == GD_SLOT_OFF_CONFIG_ID, "config_id");
+_Static_assert(offsetof(struct slot_header, flags) == GD_SLOT_OFF_FLAGS, "flags");
+_Static_assert(offsetof(struct slot_header, exposure_mono_ns) == GD_SLOT_OFF_EXPOSURE_MONO_NS, "exposure_mono");
+_Static_assert(offsetof(struct slot_header, gates) == GD_SLOT_OFF_GATES, "gates");
+_Static_assert(sizeof(struct slot_header) <= GD_SLOT_HEADER_SIZE, "slot header fits");
+_Static_assert(GD_SLOT_OFF_IMAGES == GD_SLOT_HEADER_SIZE, "images follow the slot header");
+_Static_assert(GD_RING_IMAGE_SIZE == GD_RING_WIDTH * GD_RING_HEIGHT * sizeof(uint16_t), "image size");
+_Static_assert(GD_RING_SLOT_SIZE == GD_SLOT_HEADER_SIZE + GD_RING_IMAGES * GD_RING_IMAGE_SIZE, "slot size");
+_Static_assert(GD_RING_TOTAL_SIZE == GD_RING_HEADER_SIZE + GD_RING_SLOTS * GD_RING_SLOT_SIZE, "total size");
+_Static_assert(GD_RING_IMAGES == GD_EXPOSURES && GD_RING_AMBIENT_IMAGE == GD_GATED_SLICES, "images = exposures");
+_Static_assert(GD_SLOT_OFF_GATES + GD_GATED_SLICES * GD_SLOT_GATE_FIELDS * 4 <= GD_SLOT_HEADER_SIZE, "gates fit");
+
+struct gd_ring {
+	unsigned char *base;
+	size_t size;
+	uint64_t session;
+	uint64_t writing; /* frame set being written, 0 = none */
+};
+
+static struct ring_header *hdr(const struct gd_ring *r) { return (struct ring_header *)r->base; }
+
+static struct slot_header *slot(const struct gd_ring *r, uint64_t n)
+{
+	return (struct slot_header *)(r->base + GD_RING_HEADER_SIZE + ((n - 1) % GD_RING_SLOTS) * GD_RING_SLOT_SIZE);
+}
+
+static void errf(char *err, size_t len, const char *what, const char *spec)
+{
+	if (err && len)
+		snprintf(err, len, "ring: %s '%s': %s", what, spec, strerror(errno));
+}
+
+static int read_hex_file(const char *path, unsigned long *v)
+{
+	char buf[32];
+	FILE *f = fopen(path, "r");
+	int ok;
+
+	if (!f)
+		return -1;
+	ok = fgets(buf, sizeof(buf), f) != NULL;
+	fclose(f);
+	if (!ok)
+		return -1;
+	*v = strtoul(buf, NULL, 0);
+	return 0;
+}
+
+static int cmp_names(const void *a, const void *b) { return strcmp(*(char *const *)a, *(char *const *)b); }
+
+int gd_ivshmem_find(const char *sysfs_root, unsigned index, char *path, size_t pathlen)
+{
+	char dir[512], file[1024];
+	char *names[64];
+	unsigned n = 0, found = 0;
+	struct dirent *de;
+	DIR *d;
+	int rc = -1;
+
+	snprintf(dir, sizeof(dir), "%s/bus/pci/devices", sysfs_root ? sysfs_root : "/sys");
+	d = opendir(dir);
+	if (!d)
+		return -1;
+	while ((de = readdir(d)) != NULL && n < 64) {
+		unsigned long vendor, device;
+
+		if (de->d_name[0] == '.')
+			continue;
+		snprintf(file, sizeof(file), "%s/%s/vendor", dir, de->d_name);
+		if (read_hex_file(file, &vendor) != 0 || vendor != 0x1af4)
+			continue;
+		snprintf(file, sizeof(file), "%s/%s/device", dir, de->d_name);
+		if (read_hex_file(file, &device) != 0 || device != 0x1110)
+			continue;
+		names[n] = strdup(de->d_name);
+		if (names[n])
+			n++;
+	}
+	closedir(d);
+	qsort(names, n, sizeof(names[0]), cmp_names); /* by PCI address: the order devices were given to QEMU */
+	for (unsigned i = 0; i < n; i++) {
+		if (i == index) {
+			FILE *en;
+
+			snprintf(file, sizeof(file), "%s/%s/enable", dir, names[i]);
+			en = fopen(file, "w");
+			if (en) { /* memory decoding on; harmless if already enabled */
+				fputs("1", en);
+				fclose(en);
+			}
+			snprintf(path, pathlen, "%s/%s/resource2", dir, names[i]);
+			found = 1;
+			rc = 0;
+		}
+		free(names[i]);
+	}
+	if (!found)
+		errno = ENODEV;
+	return rc;
+}
+
+static int is_shm_name(const char *spec)
+{
+	return spec[0] == '/' && spec[1] != '\0' && strchr(spec + 1, '/') == NULL;
+}
+
+static void fill_header(struct gd_ring *r)
+{
+	struct ring_header *h = hdr(r);
+	uint64_t session = 0;
+
+	atomic_store_explicit((_Atomic uint32_t *)&h->magic, 0, memory_order_release);
+	h->version = GD_RING_VERSION;
+	h->header_size = GD_RING_HEADER_SIZE;
+	h->slot_count = GD_RING_SLOTS;
+	h->slot_size = GD_RING_SLOT_SIZE;
+	h->width = GD_RING_WIDTH;
+	h->height = GD_RING_HEIGHT;
+	h->images = GD_RING_IMAGES;
+	h->producer_pid = (uint32_t)getpid();
+	h->reserved0 = 0;
+	for (uint64_t n = 1; n <= GD_RING_SLOTS; n++)
+		atomic_store_explicit(&slot(r, n)->seqlock, 0, memory_order_relaxed);
+	atomic_store_explicit(&h->last_seq, 0, memory_order_relaxed);
+	if (getrandom(&session, sizeof(session), GRND_NONBLOCK) != (ssize_t)sizeof(session))
+		session = gd_mono_ns() ^ ((uint64_t)getpid() << 32);
+	if (session == h->session) /* must change on every start */
+		session++;
+	h->session = session;
+	r->session = session;
+	atomic_store_explicit((_Atomic uint32_t *)&h->magic, GD_RING_MAGIC, memory_order_release);
+}
+
+struct gd_ring *gd_ring_open(const char *spec, char *err, size_t errlen)
+{
+	char path[600];
+	struct gd_ring *r;
+	struct stat st;
+	int fd;
+
+	if (!spec || !*spec) {
+		errno = EINVAL;
+		errf(err, errlen, "empty ring name", "");
+		return NULL;
+	}
+	if (strncmp(spec, "ivshmem:", 8) == 0) {
+		if (gd_ivshmem_find(NULL, (unsigned)strtoul(spec + 8, NULL, 10), path, sizeof(path)) != 0) {
+			errf(err, errlen, "no ivshmem device", spec);
+			return NULL;
+		}
+		fd = open(path, O_RDWR | O_CLOEXEC);
+	} else if (strncmp(spec, "shm:", 4) == 0 || is_shm_name(spec)) {
+		const char *name = strncmp(spec, "shm:", 4) == 0 ? spec + 4 : spec;
+
+		fd = shm_open(name, O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+	} else {
+		fd = open(spec, O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+	}
+	if (fd < 0) {
+		errf(err, errlen, "cannot open", spec);
+		return NULL;
+	}
+	if (fstat(fd, &st) != 0) {
+		errf(err, errlen, "cannot stat", spec);
+		close(fd);
+		return NULL;
+	}
+	if ((size_t)st.st_size < GD_RING_TOTAL_SIZE) {
+		if (!S_ISREG(st.st_mode) || (st.st_size != 0 && strncmp(spec, "ivshmem:", 8) == 0) ||
+		    ftruncate(fd, GD_RING_TOTAL_SIZE) != 0) {
+			if (errno == 0)
+				errno = ENOSPC;
+			errf(err, errlen, "too small for the ring and cannot be grown", spec);
+			close(fd);
+			return NULL;
+		}
+	}
+	r = calloc(1, sizeof(*r));
+	if (!r) {
+		close(fd);
+		return NULL;
+	}
+	r->size = GD_RING_TOTAL_SIZE;
+	r->base = mmap(NULL, r->size, PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+	close(fd);
+	if (r->base == MAP_FAILED) {
+		errf(err, errlen, "cannot mmap", spec);
+		free(r);
+		return NULL;
+	}
+	fill_header(r);
+	return r;
+}
+
+void gd_ring_close(struct gd_ring *r)
+{
+	if (!r)
+		return;
+	munmap(r->base, r->size);
+	free(r);
+}
+
+uint16_t *gd_ring_begin(struct gd_ring *r, uint64_t n)
+{
+	struct slot_header *s = slot(r, n);
+
+	r->writing = n;
+	atomic_store_explicit(&s->seqlock, 2 * n - 1, memory_order_relaxed);
+	atomic_thread_fence(memory_order_release);
+	return gd_ring_image(r, 0);
+}
+
+uint16_t *gd_ring_image(struct gd_ring *r, unsigned k)
+{
+	if (!r->writing || k >= GD_RING_IMAGES)
+		return NULL;
+	return (uint16_t *)((unsigned char *)slot(r, r->writing) + GD_SLOT_OFF_IMAGES + (size_t)k * GD_RING_IMAGE_SIZE);
+}
+
+void gd_ring_publish(struct gd_ring *r, const struct gd_ring_meta *m)
+{
+	uint64_t n = r->writing;
+	struct slot_header *s;
+
+	if (!n)
+		return;
+	s = slot(r, n);
+	s->frame_seq = n;
+	s->vehicle_time_ns = m->vehicle_time_ns;
+	s->mono_time_ns = m->mono_time_ns;
+	s->config_id = m->config_id;
+	s->flags = m->flags;
+	for (unsigned k = 0; k < GD_RING_IMAGES; k++)
+		s->exposure_mono_ns[k] = m->exposure_mono_ns[k];
+	for (unsigned i = 0; i < GD_GATED_SLICES; i++) {
+		s->gates[i][0] = m->gates[i].delay_ns;
+		s->gates[i][1] = m->gates[i].gate_width_ns;
+		s->gates[i][2] = m->gates[i].pulse_width_ns;
+		s->gates[i][3] = m->gates[i].pulse_count;
+	}
+	atomic_store_explicit(&s->seqlock, 2 * n, memory_order_release);
+	atomic_store_explicit(&hdr(r)->last_seq, n, memory_order_release);
+	r->writing = 0;
+}
+
+uint64_t gd_ring_session(const struct gd_ring *r) { return r->session; }
+uint64_t gd_ring_last_seq(const struct gd_ring *r)
+{
+	return atomic_load_explicit(&hdr(r)->last_seq, memory_order_acquire);
+}
+void *gd_ring_base(const struct gd_ring *r) { return r->base; }
+size_t gd_ring_size(const struct gd_ring *r) { return r->size; }

@@ -1,0 +1,592 @@
+/*
+ * gatedd: the gated-camera capture daemon. One poll() loop over the sensor-rate
+ * timerfd, the heartbeat timerfd, the CAN socket and the camera; a separate
+ * safety monitor thread (watchdog.c) re-checks the interlocks every millisecond.
+ *
+ * Start-up: state standby, laser off, the default gates of the config file in
+ * force. Capture starts with an authenticated ModeCommand run (or --autorun,
+ * for host mode / demo); the laser fires only in state running (interlocks
+ * clear). A committed configuration replaces the default at a frame-set boundary.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <getopt.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/signalfd.h>
+#include <sys/timerfd.h>
+#include <unistd.h>
+
+#include "gatedepth/camera.h"
+#include "gatedepth/can_rx.h"
+#include "gatedepth/can_socket.h"
+#include "gatedepth/can_tx.h"
+#include "gatedepth/config.h"
+#include "gatedepth/frame_ring_writer.h"
+#include "gatedepth/gpio.h"
+#include "gatedepth/interlock.h"
+#include "gatedepth/log.h"
+#include "gatedepth/monotime.h"
+#include "gatedepth/secoc_key.h"
+#include "gatedepth/sequencer.h"
+#include "gatedepth/watchdog.h"
+
+#define DEFAULT_CONFIG "/etc/gatedepth/gatedd.conf"
+
+struct daemon {
+	struct gd_daemon_config cfg;
+	double sim_speed_kph; /* --vehicle-speed with --can none; < 0 = none */
+	struct gd_gpio *gpio;
+	struct gd_interlock *il;
+	struct gd_watchdog *wd;
+	struct gd_sequencer *seq;
+	struct gd_ring *ring;
+	struct gd_camera *cam;
+	struct gd_cansock *can;
+	struct gd_canrx *rx;
+	int sensor_tfd, hb_tfd, sig_fd;
+	/* the exposure in flight */
+	int waiting;
+	uint64_t expose_ns;
+	struct gd_exposure cur;
+	uint64_t programmed_for; /* frame set whose plan the camera has, 0 = none */
+	/* the frame set being written */
+	int set_open;
+	struct gd_ring_meta meta;
+	int set_laser_all, set_error;
+	uint64_t published, camera_timeouts;
+	int stop;
+};
+
+static void usage(FILE *out)
+{
+	fprintf(out,
+		"usage: gatedd [options]\n"
+		"Gated-camera capture daemon: sequencing, laser safety, CAN, GPIO, frame ring.\n\n"
+		"  -c, --config FILE        config file (default %s; hw/ecu/gatedd.conf in the repo)\n"
+		"      --can IF|none        CAN interface (none: no CAN, host mode)\n"
+		"      --gpio CHIP|none     GPIO chip: label:NAME, /dev/gpiochipN, gpiochipN (none: fake lines)\n"
+		"      --ring SPEC          frame ring: /shm-name, file path, or ivshmem:N\n"
+		"      --camera sim|v4l2|none  camera backend (none: blank frames)\n"
+		"      --camera-control P   sim: UNIX socket or tty; v4l2: serial port\n"
+		"      --camera-pixels P    sim: shm name, file or ivshmem:N; v4l2: /dev/videoN\n"
+		"      --key-file FILE      SecOC key (mode 0600)\n"
+		"      --autorun            start in run mode without a ModeCommand (host/demo only)\n"
+		"      --vehicle-speed KPH  with --can none: a simulated vehicle moving at KPH\n"
+		"      --frames N           exit after N published frame sets\n"
+		"      --set KEY=VALUE      override any config key (e.g. --set interlock.min_speed_kph=3)\n"
+		"      --print-config       print the effective configuration and exit\n"
+		"      --check-config       validate the configuration and exit\n"
+		"  -v, --verbose            debug log lines\n"
+		"  -h, --help               this text\n\n"
+		"example (host mode, no CAN/GPIO, simulated camera of the HIL rig):\n"
+		"  gatedd -c hw/ecu/gatedd.conf --can none --gpio none --autorun --vehicle-speed 30 \\\n"
+		"         --camera-control /tmp/camsim.sock --camera-pixels /dev/shm/gatedepth-camsim\n\n"
+		"config keys (section.key):\n",
+		DEFAULT_CONFIG);
+	gd_config_help_keys(out);
+}
+
+static int arm_timer(int fd, uint64_t period_ns)
+{
+	struct itimerspec its = {0};
+
+	its.it_interval.tv_sec = (time_t)(period_ns / 1000000000ull);
+	its.it_interval.tv_nsec = (long)(period_ns % 1000000000ull);
+	its.it_value = its.it_interval;
+	return timerfd_settime(fd, 0, &its, NULL);
+}
+
+static void drain_timer(int fd)
+{
+	uint64_t n;
+
+	(void)!read(fd, &n, sizeof(n));
+}
+
+static void send_frame(struct daemon *d, const struct gd_can_frame *f)
+{
+	if (d->can && gd_cansock_write(d->can, f) != 0)
+		gd_log(GD_LOG_WARNING, "can: write of 0x%03x failed: %s", f->id, strerror(errno));
+}
+
+static void send_ack(struct daemon *d, const struct gd_config_ack *ack)
+{
+	struct gd_can_frame f;
+
+	if (gd_cantx_pack_ack(ack, &f) == 0)
+		send_frame(d, &f);
+}
+
+static void close_set(struct daemon *d, int publish)
+{
+	if (!d->set_open)
+		return;
+	if (publish) {
+		uint32_t flags = 0;
+		uint64_t vt;
+
+		if (d->set_laser_all)
+			flags |= GD_FRAME_FLAG_LASER_ON;
+		if (d->set_error)
+			flags |= GD_FRAME_FLAG_CAMERA_ERROR;
+		if (d->rx && gd_canrx_sync_state(d->rx, (uint64_t)d->meta.mono_time_ns) == GD_SYNC_SYNCED &&
+		    gd_canrx_vehicle_time(d->rx, (uint64_t)d->meta.mono_time_ns, &vt) == 0) {
+			flags |= GD_FRAME_FLAG_SYNCED;
+			d->meta.vehicle_time_ns = (int64_t)vt;
+		}
+		d->meta.flags = flags;
+		gd_ring_publish(d->ring, &d->meta);
+		gd_sequencer_set_done(d->seq);
+		d->published++;
+		if (d->cfg.max_frame_sets && d->published >= d->cfg.max_frame_sets)
+			d->stop = 1;
+	}
+	d->set_open = 0;
+}
+
+static void apply_mode(struct daemon *d, enum gd_can_mode mode)
+{
+	uint64_t now = gd_mono_ns();
+
+	gd_interlock_set(d->il, GD_FAULT_LASER_INHIBIT_CMD, mode == GD_MODE_LASER_INHIBIT);
+	if (mode == GD_MODE_STANDBY) {
+		gd_interlock_laser(d->il, 0, now);
+		gd_interlock_reset_latched(d->il);
+		d->waiting = 0;
+		close_set(d, 0); /* abandoned: its number is reused */
+	}
+	gd_sequencer_faults(d->seq, gd_interlock_check(d->il, now));
+	gd_sequencer_mode(d->seq, mode);
+	gd_interlock_capturing(d->il, mode != GD_MODE_STANDBY, now);
+}
+
+/* The exposure in flight is over (frame arrived, or given up). */
+static void finish_exposure(struct daemon *d)
+{
+	d->waiting = 0;
+	if (d->cur.k == GD_EXPOSURES - 1)
+		close_set(d, 1);
+}
+
+static void camera_failed(struct daemon *d, const char *what)
+{
+	gd_log(GD_LOG_ERR, "camera: %s", what);
+	gd_interlock_set(d->il, GD_FAULT_CAMERA_ERROR, 1);
+}
+
+static void sensor_tick(struct daemon *d)
+{
+	uint64_t now = gd_mono_ns();
+	struct gd_exposure ex;
+	uint32_t faults;
+	int laser;
+
+	gd_interlock_feed(d->il, now);
+	if (d->sim_speed_kph >= 0)
+		gd_interlock_vehicle_state(d->il, now, d->sim_speed_kph, d->sim_speed_kph < 0.5);
+	if (d->rx)
+		gd_interlock_set(d->il, GD_FAULT_SYNC_LOST, gd_canrx_sync_state(d->rx, now) == GD_SYNC_LOST);
+	faults = gd_interlock_check(d->il, now);
+	gd_sequencer_faults(d->seq, faults);
+	if (d->waiting) {
+		if (now - d->expose_ns <= d->cfg.interlock.camera_timeout_ns)
+			return; /* the camera is late: skip this tick (the stall interlock watches) */
+		d->camera_timeouts++;
+		d->set_error = 1;
+		memset(gd_ring_image(d->ring, d->cur.k), 0, GD_RING_IMAGE_SIZE);
+		finish_exposure(d);
+	}
+	if (!gd_sequencer_next(d->seq, now, &ex)) {
+		gd_interlock_laser(d->il, 0, now);
+		return;
+	}
+	d->cur = ex;
+	if (ex.boundary) {
+		gd_ring_begin(d->ring, ex.frame_set);
+		memset(&d->meta, 0, sizeof(d->meta));
+		d->meta.mono_time_ns = (int64_t)now;
+		d->meta.config_id = ex.plan->config_id;
+		memcpy(d->meta.gates, ex.plan->gates.slice, sizeof(d->meta.gates));
+		d->set_open = 1;
+		d->set_laser_all = 1;
+		d->set_error = 0;
+		if (d->cam && (ex.plan_changed || !d->programmed_for)) {
+			if (gd_camera_program(d->cam, &ex.plan->gates) != 0)
+				camera_failed(d, "PROGRAM could not be sent");
+			d->programmed_for = ex.frame_set;
+		}
+	}
+	laser = gd_interlock_laser(d->il, ex.want_laser, now);
+	if (ex.k < GD_GATED_SLICES && !laser)
+		d->set_laser_all = 0;
+	if (laser)
+		gd_sequencer_fired(d->seq, now);
+	d->meta.exposure_mono_ns[ex.k] = (int64_t)now;
+	if (gd_gpio_write(d->gpio, GD_GPIO_TRIGGER, 1) != 0 || gd_gpio_write(d->gpio, GD_GPIO_TRIGGER, 0) != 0) {
+		gd_log(GD_LOG_ERR, "gpio: trigger read back wrong");
+		gd_interlock_set(d->il, GD_FAULT_GPIO_READBACK, 1);
+	}
+	if (!d->cam) { /* no camera: a blank image with the frame number in pixel 0 */
+		uint16_t *img = gd_ring_image(d->ring, ex.k);
+
+		memset(img, 0, GD_RING_IMAGE_SIZE);
+		img[0] = (uint16_t)(ex.frame_set & 0x3FF);
+		gd_interlock_frame(d->il, now);
+		finish_exposure(d);
+		return;
+	}
+	if (gd_camera_expose(d->cam, ex.frame_set, ex.k, laser) != 0) {
+		camera_failed(d, "EXPOSE could not be sent");
+		d->set_error = 1;
+		finish_exposure(d);
+		return;
+	}
+	d->waiting = 1;
+	d->expose_ns = now;
+}
+
+static void camera_input(struct daemon *d)
+{
+	struct gd_camera_event ev;
+	int r;
+
+	while ((r = gd_camera_read(d->cam, &ev)) > 0) {
+		uint64_t now = gd_mono_ns();
+
+		switch (ev.type) {
+		case GD_CAM_EV_FRAME:
+			if (!d->waiting || ev.seq != d->cur.frame_set || ev.k != d->cur.k)
+				break; /* late answer to an exposure given up */
+			memcpy(gd_ring_image(d->ring, ev.k), gd_camera_image(d->cam, ev.k), GD_RING_IMAGE_SIZE);
+			gd_interlock_frame(d->il, now);
+			gd_interlock_set(d->il, GD_FAULT_CAMERA_ERROR, 0);
+			finish_exposure(d);
+			break;
+		case GD_CAM_EV_PROGRAMMED:
+			gd_log(GD_LOG_INFO, "camera: gates of config %u programmed", ev.config_id);
+			break;
+		case GD_CAM_EV_ERROR:
+			camera_failed(d, ev.msg);
+			break;
+		default:
+			break;
+		}
+	}
+	if (r < 0) {
+		camera_failed(d, errno == EPIPE ? "control line closed" : strerror(errno));
+		gd_camera_free(d->cam); /* no camera any more: every set is flagged, the stall interlock holds */
+		d->cam = NULL;
+		d->waiting = 0;
+		d->set_error = 1;
+	}
+}
+
+static void can_input(struct daemon *d)
+{
+	struct gd_can_frame f;
+	struct gd_canrx_event ev;
+	uint64_t t;
+
+	while (gd_cansock_read(d->can, &f, 0, &t) > 0) {
+		switch (gd_canrx_handle(d->rx, f.id, f.dlc, f.data, t, &ev)) {
+		case GD_CANRX_EV_REPLY:
+			send_ack(d, &ev.reply);
+			break;
+		case GD_CANRX_EV_COMMIT:
+			ev.reply.result = (uint8_t)gd_sequencer_commit(d->seq, &ev.config, &ev.reply.detail);
+			send_ack(d, &ev.reply);
+			break;
+		case GD_CANRX_EV_MODE:
+			apply_mode(d, ev.mode);
+			send_ack(d, &ev.reply);
+			break;
+		default:
+			break;
+		}
+		if (f.id == GD_CAN_ID_VEHICLE_STATE) {
+			struct gd_vehicle_state vs;
+
+			gd_canrx_vehicle(d->rx, &vs);
+			if (vs.valid && vs.last_mono_ns == t)
+				gd_interlock_vehicle_state(d->il, t, vs.speed_centi_kph / 100.0, vs.standstill);
+		}
+	}
+}
+
+static void heartbeat(struct daemon *d)
+{
+	uint64_t now = gd_mono_ns();
+	struct gd_status st = {0};
+	struct gd_can_frame f;
+
+	st.state = gd_sequencer_state(d->seq);
+	st.laser_on = (uint8_t)gd_interlock_laser_is_on(d->il);
+	st.sync_state = (uint8_t)(d->rx ? gd_canrx_sync_state(d->rx, now) : GD_SYNC_NEVER);
+	st.fault_bits = (uint16_t)gd_interlock_faults(d->il);
+	st.frame_set_counter = (uint32_t)(gd_sequencer_frame_sets(d->seq) & 0xFFFFFF);
+	st.config_id = gd_sequencer_active(d->seq)->config_id;
+	if (gd_cantx_pack_status(&st, &f) == 0)
+		send_frame(d, &f);
+	gd_log(GD_LOG_DEBUG, "status: %s laser %u sync %u faults 0x%03x sets %u config %u", gd_state_name(st.state),
+	       st.laser_on, st.sync_state, st.fault_bits, st.frame_set_counter, st.config_id);
+}
+
+static int setup(struct daemon *d)
+{
+	char err[512];
+	sigset_t sigs;
+
+	if (strcmp(d->cfg.gpio_chip, "none") == 0) {
+		d->gpio = gd_gpio_open_fake();
+	} else {
+		const char *names[GD_GPIO_LINES] = {d->cfg.gpio_line[0], d->cfg.gpio_line[1], d->cfg.gpio_line[2]};
+
+		d->gpio = gd_gpio_open_chip(d->cfg.gpio_chip, names, "gatedd", err, sizeof(err));
+	}
+	if (!d->gpio) {
+		gd_log(GD_LOG_ERR, "%s", err);
+		return -1;
+	}
+	d->il = gd_interlock_new(&d->cfg.interlock, d->gpio, gd_mono_ns());
+	d->seq = gd_sequencer_new(&d->cfg.timing, &d->cfg.safety, &d->cfg.gates, err, sizeof(err));
+	if (!d->il || !d->seq) {
+		gd_log(GD_LOG_ERR, "start: %s", d->seq ? "interlock" : err);
+		return -1;
+	}
+	d->ring = gd_ring_open(d->cfg.ring, err, sizeof(err));
+	if (!d->ring) {
+		gd_log(GD_LOG_ERR, "%s", err);
+		return -1;
+	}
+	gd_log(GD_LOG_INFO, "ring: %s session %016llx", d->cfg.ring, (unsigned long long)gd_ring_session(d->ring));
+	if (strcmp(d->cfg.camera_backend, "none") != 0) {
+		d->cam = gd_camera_open(d->cfg.camera_backend, d->cfg.camera_control, d->cfg.camera_pixels,
+					d->cfg.camera_timeout_ns, err, sizeof(err));
+		if (!d->cam) {
+			gd_log(GD_LOG_ERR, "%s", err);
+			return -1;
+		}
+		if (gd_camera_start(d->cam) != 0) {
+			gd_log(GD_LOG_ERR, "camera: start failed: %s", strerror(errno));
+			return -1;
+		}
+	}
+	if (strcmp(d->cfg.can_interface, "none") != 0) {
+		struct gd_canrx_params p;
+
+		memset(&p, 0, sizeof(p));
+		if (gd_secoc_key_load(d->cfg.key_file, p.key, err, sizeof(err)) != 0) {
+			gd_log(GD_LOG_ERR, "%s", err);
+			return -1;
+		}
+		gd_timesync_params_default(&p.tsyn);
+		p.tsyn.time_domain = (uint8_t)d->cfg.time_domain;
+		p.tsyn.fup_timeout_ns = d->cfg.fup_timeout_ns;
+		p.tsyn.sync_lost_ns = d->cfg.sync_lost_ns;
+		d->rx = gd_canrx_new(&p);
+		memset(p.key, 0, sizeof(p.key));
+		d->can = d->rx ? gd_cansock_open(d->cfg.can_interface) : NULL;
+		if (!d->can) {
+			gd_log(GD_LOG_ERR, "can: cannot open '%s': %s", d->cfg.can_interface, strerror(errno));
+			return -1;
+		}
+	}
+	d->sensor_tfd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);
+	d->hb_tfd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);
+	sigemptyset(&sigs);
+	sigaddset(&sigs, SIGINT);
+	sigaddset(&sigs, SIGTERM);
+	sigprocmask(SIG_BLOCK, &sigs, NULL);
+	d->sig_fd = signalfd(-1, &sigs, SFD_NONBLOCK | SFD_CLOEXEC);
+	if (d->sensor_tfd < 0 || d->hb_tfd < 0 || d->sig_fd < 0 ||
+	    arm_timer(d->sensor_tfd, (uint64_t)(1e9 / d->cfg.timing.sensor_rate_hz + 0.5)) != 0 ||
+	    arm_timer(d->hb_tfd, d->cfg.heartbeat_ns) != 0) {
+		gd_log(GD_LOG_ERR, "timers: %s", strerror(errno));
+		return -1;
+	}
+	gd_interlock_feed(d->il, gd_mono_ns());
+	d->wd = gd_watchdog_start(d->il, d->cfg.monitor_period_ns);
+	if (!d->wd) {
+		gd_log(GD_LOG_ERR, "safety monitor thread: %s", strerror(errno));
+		return -1;
+	}
+	return 0;
+}
+
+static void teardown(struct daemon *d)
+{
+	gd_watchdog_stop(d->wd);
+	if (d->il)
+		gd_interlock_laser(d->il, 0, gd_mono_ns());
+	gd_interlock_free(d->il);
+	if (d->cam)
+		(void)gd_camera_stop(d->cam);
+	gd_camera_free(d->cam);
+	gd_cansock_close(d->can);
+	gd_canrx_free(d->rx);
+	gd_ring_close(d->ring);
+	gd_sequencer_free(d->seq);
+	gd_gpio_free(d->gpio);
+	if (d->sensor_tfd > 0)
+		close(d->sensor_tfd);
+	if (d->hb_tfd > 0)
+		close(d->hb_tfd);
+	if (d->sig_fd > 0)
+		close(d->sig_fd);
+}
+
+static int run(struct daemon *d)
+{
+	if (d->cfg.autorun)
+		apply_mode(d, GD_MODE_RUN);
+	gd_log(GD_LOG_NOTICE, "running: %.1f Hz sensor, %.1f frame sets/s, can %s, gpio %s, camera %s", d->cfg.timing.sensor_rate_hz,
+	       gd_sequencer_frame_set_rate(d->seq), d->cfg.can_interface, d->cfg.gpio_chip, d->cfg.camera_backend);
+	while (!d->stop) {
+		struct pollfd pfd[5];
+		int n = 0, isensor, ihb, isig, ican = -1, icam = -1;
+
+		pfd[isensor = n++] = (struct pollfd){.fd = d->sensor_tfd, .events = POLLIN};
+		pfd[ihb = n++] = (struct pollfd){.fd = d->hb_tfd, .events = POLLIN};
+		pfd[isig = n++] = (struct pollfd){.fd = d->sig_fd, .events = POLLIN};
+		if (d->can)
+			pfd[ican = n++] = (struct pollfd){.fd = gd_cansock_fd(d->can), .events = POLLIN};
+		if (d->cam)
+			pfd[icam = n++] = (struct pollfd){.fd = gd_camera_fd(d->cam), .events = POLLIN};
+		if (poll(pfd, (nfds_t)n, -1) < 0) {
+			if (errno == EINTR)
+				continue;
+			gd_log(GD_LOG_ERR, "poll: %s", strerror(errno));
+			return 1;
+		}
+		if (pfd[isig].revents) {
+			gd_log(GD_LOG_NOTICE, "signal: stopping");
+			break;
+		}
+		if (ican >= 0 && pfd[ican].revents)
+			can_input(d);
+		if (icam >= 0 && pfd[icam].revents && d->cam)
+			camera_input(d);
+		if (pfd[isensor].revents) {
+			drain_timer(d->sensor_tfd);
+			sensor_tick(d);
+		}
+		if (pfd[ihb].revents) {
+			drain_timer(d->hb_tfd);
+			heartbeat(d);
+		}
+	}
+	gd_log(GD_LOG_NOTICE, "stopped after %llu frame sets (%llu camera timeouts, %llu exposures refused by the budget)",
+	       (unsigned long long)d->published, (unsigned long long)d->camera_timeouts,
+	       (unsigned long long)gd_safety_refused(gd_sequencer_safety(d->seq)));
+	return 0;
+}
+
+int main(int argc, char **argv)
+{
+	enum { O_CAN = 256, O_GPIO, O_RING, O_CAMERA, O_CCTL, O_CPIX, O_KEY, O_AUTORUN, O_SPEED, O_FRAMES, O_SET,
+	       O_PRINT, O_CHECK };
+	static const struct option opts[] = {
+		{"config", required_argument, NULL, 'c'}, {"can", required_argument, NULL, O_CAN},
+		{"gpio", required_argument, NULL, O_GPIO}, {"ring", required_argument, NULL, O_RING},
+		{"camera", required_argument, NULL, O_CAMERA}, {"camera-control", required_argument, NULL, O_CCTL},
+		{"camera-pixels", required_argument, NULL, O_CPIX}, {"key-file", required_argument, NULL, O_KEY},
+		{"autorun", no_argument, NULL, O_AUTORUN}, {"vehicle-speed", required_argument, NULL, O_SPEED},
+		{"frames", required_argument, NULL, O_FRAMES}, {"set", required_argument, NULL, O_SET},
+		{"print-config", no_argument, NULL, O_PRINT}, {"check-config", no_argument, NULL, O_CHECK},
+		{"verbose", no_argument, NULL, 'v'}, {"help", no_argument, NULL, 'h'}, {NULL, 0, NULL, 0},
+	};
+	static struct daemon d; /* zeroed */
+	const char *config = NULL;
+	char err[512];
+	int opt, print = 0, check = 0, rc;
+
+	d.sim_speed_kph = -1;
+	gd_config_defaults(&d.cfg);
+	/* the config file first, whatever the order of the flags, so that flags override it */
+	for (int i = 1; i < argc; i++) {
+		if ((!strcmp(argv[i], "-c") || !strcmp(argv[i], "--config")) && i + 1 < argc)
+			config = argv[i + 1];
+		else if (!strncmp(argv[i], "--config=", 9))
+			config = argv[i] + 9;
+		else if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
+			usage(stdout);
+			return 0;
+		}
+	}
+	if (!config && access(DEFAULT_CONFIG, R_OK) == 0)
+		config = DEFAULT_CONFIG;
+	if (config && gd_config_load(&d.cfg, config, err, sizeof(err)) != 0) {
+		fprintf(stderr, "gatedd: %s\n", err);
+		return 2;
+	}
+	while ((opt = getopt_long(argc, argv, "c:vh", opts, NULL)) != -1) {
+		const char *key = NULL;
+		char kv[GD_CONFIG_STR + 64], *eq;
+
+		switch (opt) {
+		case 'c': break;
+		case 'v': gd_log_set_level(GD_LOG_DEBUG); break;
+		case O_CAN: key = "can.interface"; break;
+		case O_GPIO: key = "gpio.chip"; break;
+		case O_RING: key = "ring.name"; break;
+		case O_CAMERA: key = "camera.backend"; break;
+		case O_CCTL: key = "camera.control"; break;
+		case O_CPIX: key = "camera.pixels"; break;
+		case O_KEY: key = "can.key_file"; break;
+		case O_AUTORUN: d.cfg.autorun = 1; break;
+		case O_SPEED: d.sim_speed_kph = strtod(optarg, NULL); break;
+		case O_FRAMES: key = "daemon.max_frame_sets"; break;
+		case O_PRINT: print = 1; break;
+		case O_CHECK: check = 1; break;
+		case O_SET:
+			snprintf(kv, sizeof(kv), "%s", optarg);
+			eq = strchr(kv, '=');
+			if (!eq) {
+				fprintf(stderr, "gatedd: --set %s: expected KEY=VALUE\n", optarg);
+				return 2;
+			}
+			*eq = '\0';
+			if (gd_config_set(&d.cfg, kv, eq + 1, err, sizeof(err)) != 0) {
+				fprintf(stderr, "gatedd: --set: %s\n", err);
+				return 2;
+			}
+			break;
+		default: usage(stderr); return 2;
+		}
+		if (key && gd_config_set(&d.cfg, key, optarg, err, sizeof(err)) != 0) {
+			fprintf(stderr, "gatedd: %s\n", err);
+			return 2;
+		}
+	}
+	if (optind < argc) {
+		fprintf(stderr, "gatedd: unexpected argument '%s' (see --help)\n", argv[optind]);
+		return 2;
+	}
+	if (d.sim_speed_kph >= 0 && strcmp(d.cfg.can_interface, "none") != 0) {
+		fprintf(stderr, "gatedd: --vehicle-speed is only for --can none (the vehicle's CAN is the truth)\n");
+		return 2;
+	}
+	if (gd_config_validate(&d.cfg, err, sizeof(err)) != 0) {
+		fprintf(stderr, "gatedd: %s%s%s\n", config ? config : "defaults", ": ", err);
+		return 2;
+	}
+	if (print) {
+		gd_config_dump(&d.cfg, stdout);
+		return 0;
+	}
+	if (check) {
+		printf("gatedd: configuration ok\n");
+		return 0;
+	}
+	if (setup(&d) != 0) {
+		teardown(&d);
+		return 1;
+	}
+	rc = run(&d);
+	teardown(&d);
+	return rc;
+}

@@ -1,0 +1,332 @@
+/* Frame sequencer: timing plans, boundary application, states and the per-exposure laser decision. */
+#define _GNU_SOURCE
+#include "gatedepth/sequencer.h"
+
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "gatedepth/log.h"
+
+#define HW_FAULTS (GD_FAULT_CAMERA_STALL | GD_FAULT_WATCHDOG | GD_FAULT_ILLUMINATOR | GD_FAULT_GPIO_READBACK | \
+		   GD_FAULT_CAMERA_ERROR)
+#define WAIT_FAULTS (GD_FAULT_STANDSTILL | GD_FAULT_CAN_TIMEOUT)
+
+struct gd_sequencer {
+	struct gd_timing_limits tl;
+	struct gd_safety_limits sl;
+	struct gd_safety *safety;
+	struct gd_timing_plan active, pending;
+	int has_pending;
+	enum gd_can_mode mode;
+	uint32_t faults;
+	enum gd_status_state state;
+	uint64_t done;   /* frame sets completed */
+	unsigned next_k; /* next exposure of the set in flight (0 = at a boundary) */
+	int in_set;
+	uint32_t last_pulses, last_width;
+};
+
+static const char *const state_names[] = {"standby", "armed", "running", "laser_inhibited", "fault"};
+static const char *const mode_names[] = {"standby", "run", "laser_inhibit"};
+
+const char *gd_state_name(enum gd_status_state st)
+{
+	return (unsigned)st < 5 ? state_names[st] : "?";
+}
+
+static void say(char *why, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+static void say(char *why, size_t len, const char *fmt, ...)
+{
+	va_list ap;
+
+	if (!why || !len)
+		return;
+	va_start(ap, fmt);
+	vsnprintf(why, len, fmt, ap);
+	va_end(ap);
+}
+
+uint32_t gd_ns_to_ticks(uint64_t clock_hz, uint32_t ns)
+{
+	return (uint32_t)(((uint64_t)ns * clock_hz + 500000000ull) / 1000000000ull);
+}
+
+uint32_t gd_ticks_to_ns(uint64_t clock_hz, uint32_t ticks)
+{
+	return (uint32_t)(((uint64_t)ticks * 1000000000ull + clock_hz / 2) / clock_hz);
+}
+
+int gd_timing_limits_check(const struct gd_timing_limits *tl, char *why, size_t whylen)
+{
+	if (tl->clock_hz < 1000000ull || tl->clock_hz > 10000000000ull) {
+		say(why, whylen, "timing: clock_hz must be in 1e6..1e10");
+		return -1;
+	}
+	if (!(tl->sensor_rate_hz >= 4 && tl->sensor_rate_hz <= 1000)) {
+		say(why, whylen, "timing: sensor_rate_hz must be in 4..1000");
+		return -1;
+	}
+	if (tl->pulse_period_ns == 0 || tl->min_gate_width_ns > tl->max_gate_width_ns ||
+	    tl->min_pulse_width_ns > tl->max_pulse_width_ns || tl->max_pulse_count == 0) {
+		say(why, whylen, "timing: pulse_period_ns > 0, min <= max widths and max_pulse_count > 0 required");
+		return -1;
+	}
+	return 0;
+}
+
+static enum gd_ack_result out_of_range(uint16_t *detail, unsigned slice, enum gd_ack_field field)
+{
+	if (detail)
+		*detail = GD_ACK_DETAIL(slice, field);
+	return GD_ACK_OUT_OF_RANGE;
+}
+
+enum gd_ack_result gd_timing_plan_build(const struct gd_timing_limits *tl, const struct gd_safety_limits *sl,
+					 const struct gd_gate_config *cfg, struct gd_timing_plan *plan,
+					 uint16_t *detail, char *why, size_t whylen)
+{
+	const double exposure_ns = 1e9 / tl->sensor_rate_hz;
+	struct gd_timing_plan p;
+
+	if (detail)
+		*detail = 0;
+	memset(&p, 0, sizeof(p));
+	p.config_id = cfg->config_id;
+	p.gates.config_id = cfg->config_id;
+	p.pulse_period = gd_ns_to_ticks(tl->clock_hz, tl->pulse_period_ns);
+	for (unsigned i = 0; i < GD_GATED_SLICES; i++) {
+		const struct gd_slice_gate *g = &cfg->slice[i];
+		struct gd_slice_ticks *t = &p.slice[i];
+
+		if (g->delay_ns > tl->max_delay_ns) {
+			say(why, whylen, "slice %u: delay %u ns > max %u ns", i, g->delay_ns, tl->max_delay_ns);
+			return out_of_range(detail, i, GD_ACK_FIELD_DELAY);
+		}
+		if (g->gate_width_ns < tl->min_gate_width_ns || g->gate_width_ns > tl->max_gate_width_ns) {
+			say(why, whylen, "slice %u: gate width %u ns outside %u..%u ns", i, g->gate_width_ns,
+			    tl->min_gate_width_ns, tl->max_gate_width_ns);
+			return out_of_range(detail, i, GD_ACK_FIELD_GATE_WIDTH);
+		}
+		if (g->pulse_width_ns < tl->min_pulse_width_ns || g->pulse_width_ns > tl->max_pulse_width_ns) {
+			say(why, whylen, "slice %u: pulse width %u ns outside %u..%u ns", i, g->pulse_width_ns,
+			    tl->min_pulse_width_ns, tl->max_pulse_width_ns);
+			return out_of_range(detail, i, GD_ACK_FIELD_PULSE_WIDTH);
+		}
+		if (g->pulse_count < 1 || g->pulse_count > tl->max_pulse_count) {
+			say(why, whylen, "slice %u: pulse count %u outside 1..%u", i, g->pulse_count, tl->max_pulse_count);
+			return out_of_range(detail, i, GD_ACK_FIELD_PULSE_COUNT);
+		}
+		if (i > 0 && g->delay_ns <= cfg->slice[i - 1].delay_ns) {
+			say(why, whylen, "slice %u: delay %u ns must exceed slice %u's %u ns", i, g->delay_ns, i - 1,
+			    cfg->slice[i - 1].delay_ns);
+			return out_of_range(detail, i, GD_ACK_FIELD_ORDERING);
+		}
+		if ((uint64_t)g->delay_ns + g->gate_width_ns >= tl->pulse_period_ns) {
+			say(why, whylen, "slice %u: gate closes at %u ns, not before the next pulse at %u ns", i,
+			    g->delay_ns + g->gate_width_ns, tl->pulse_period_ns);
+			return out_of_range(detail, i, GD_ACK_FIELD_ORDERING);
+		}
+		if ((double)g->pulse_count * tl->pulse_period_ns + tl->readout_ns > exposure_ns) {
+			say(why, whylen, "slice %u: %u pulses x %u ns + readout %u ns exceed the %.0f ns exposure period",
+			    i, g->pulse_count, tl->pulse_period_ns, tl->readout_ns, exposure_ns);
+			return out_of_range(detail, i, GD_ACK_FIELD_FRAME_PERIOD);
+		}
+		t->delay = gd_ns_to_ticks(tl->clock_hz, g->delay_ns);
+		t->gate_width = gd_ns_to_ticks(tl->clock_hz, g->gate_width_ns);
+		t->pulse_width = gd_ns_to_ticks(tl->clock_hz, g->pulse_width_ns);
+		t->pulse_count = g->pulse_count;
+		if (t->gate_width == 0 || t->pulse_width == 0) {
+			say(why, whylen, "slice %u: width below one tick of the %llu Hz clock", i,
+			    (unsigned long long)tl->clock_hz);
+			return out_of_range(detail, i, t->gate_width == 0 ? GD_ACK_FIELD_GATE_WIDTH
+									   : GD_ACK_FIELD_PULSE_WIDTH);
+		}
+		p.gates.slice[i].delay_ns = gd_ticks_to_ns(tl->clock_hz, t->delay);
+		p.gates.slice[i].gate_width_ns = gd_ticks_to_ns(tl->clock_hz, t->gate_width);
+		p.gates.slice[i].pulse_width_ns = gd_ticks_to_ns(tl->clock_hz, t->pulse_width);
+		p.gates.slice[i].pulse_count = t->pulse_count;
+	}
+	/* The budget is checked on what the hardware will run (after tick rounding). */
+	if (gd_safety_check_config(sl, &p.gates, tl->sensor_rate_hz / GD_EXPOSURES, why, whylen) != 0)
+		return GD_ACK_SAFETY_BUDGET;
+	*plan = p;
+	return GD_ACK_OK;
+}
+
+static enum gd_status_state derive(enum gd_can_mode mode, uint32_t faults)
+{
+	if (mode == GD_MODE_STANDBY)
+		return GD_STATUS_STANDBY;
+	if (faults & HW_FAULTS)
+		return GD_STATUS_FAULT;
+	if (mode == GD_MODE_LASER_INHIBIT)
+		return GD_STATUS_LASER_INHIBITED;
+	if (faults & WAIT_FAULTS)
+		return GD_STATUS_ARMED;
+	return GD_STATUS_RUNNING;
+}
+
+static void update_state(struct gd_sequencer *s, const char *reason)
+{
+	enum gd_status_state st = derive(s->mode, s->faults);
+
+	if (st == s->state)
+		return;
+	gd_log(GD_LOG_NOTICE, "sequencer: %s -> %s (%s, faults 0x%03x)", state_names[s->state], state_names[st],
+	       reason, s->faults);
+	s->state = st;
+}
+
+struct gd_sequencer *gd_sequencer_new(const struct gd_timing_limits *tl, const struct gd_safety_limits *sl,
+				      const struct gd_gate_config *defaults, char *why, size_t whylen)
+{
+	struct gd_sequencer *s;
+	char msg[200];
+	uint16_t detail;
+
+	if (gd_timing_limits_check(tl, why, whylen) || gd_safety_limits_check(sl, why, whylen))
+		return NULL;
+	s = calloc(1, sizeof(*s));
+	if (!s)
+		return NULL;
+	s->tl = *tl;
+	s->sl = *sl;
+	if (gd_timing_plan_build(tl, sl, defaults, &s->active, &detail, msg, sizeof(msg)) != GD_ACK_OK) {
+		say(why, whylen, "default gates: %s", msg);
+		free(s);
+		return NULL;
+	}
+	s->safety = gd_safety_new(sl);
+	if (!s->safety) {
+		free(s);
+		return NULL;
+	}
+	s->mode = GD_MODE_STANDBY;
+	s->state = GD_STATUS_STANDBY;
+	gd_log(GD_LOG_NOTICE, "sequencer: standby, default config %u", s->active.config_id);
+	return s;
+}
+
+void gd_sequencer_free(struct gd_sequencer *s)
+{
+	if (!s)
+		return;
+	gd_safety_free(s->safety);
+	free(s);
+}
+
+enum gd_ack_result gd_sequencer_commit(struct gd_sequencer *s, const struct gd_gate_config *cfg, uint16_t *detail)
+{
+	struct gd_timing_plan p;
+	enum gd_ack_result r;
+	char why[200] = "";
+
+	if (detail)
+		*detail = 0;
+	if (s->has_pending) {
+		gd_log(GD_LOG_WARNING, "sequencer: config %u refused (busy: config %u pending)", cfg->config_id,
+		       s->pending.config_id);
+		return GD_ACK_BUSY;
+	}
+	r = gd_timing_plan_build(&s->tl, &s->sl, cfg, &p, detail, why, sizeof(why));
+	if (r != GD_ACK_OK) {
+		gd_log(GD_LOG_WARNING, "sequencer: config %u rejected (%s): %s", cfg->config_id,
+		       r == GD_ACK_SAFETY_BUDGET ? "safety_budget" : "out_of_range", why);
+		return r;
+	}
+	if (!s->in_set) { /* no set in flight: this is a boundary */
+		s->active = p;
+		gd_log(GD_LOG_NOTICE, "sequencer: config %u applied (no frame set in flight)", p.config_id);
+	} else {
+		s->pending = p;
+		s->has_pending = 1;
+		gd_log(GD_LOG_NOTICE, "sequencer: config %u accepted, applies at the next frame-set boundary",
+		       p.config_id);
+	}
+	return GD_ACK_OK;
+}
+
+void gd_sequencer_mode(struct gd_sequencer *s, enum gd_can_mode mode)
+{
+	char reason[40];
+
+	if ((unsigned)mode > GD_MODE_LASER_INHIBIT)
+		return;
+	if (mode != s->mode)
+		gd_log(GD_LOG_NOTICE, "sequencer: mode %s -> %s", mode_names[s->mode], mode_names[mode]);
+	s->mode = mode;
+	if (mode == GD_MODE_STANDBY && s->in_set) {
+		gd_log(GD_LOG_INFO, "sequencer: frame set %llu abandoned", (unsigned long long)(s->done + 1));
+		s->in_set = 0;
+		s->next_k = 0;
+	}
+	snprintf(reason, sizeof(reason), "mode %s", mode_names[mode]);
+	update_state(s, reason);
+}
+
+void gd_sequencer_faults(struct gd_sequencer *s, uint32_t faults)
+{
+	s->faults = faults;
+	update_state(s, "interlock");
+}
+
+int gd_sequencer_next(struct gd_sequencer *s, uint64_t now_ns, struct gd_exposure *ex)
+{
+	const struct gd_slice_gate *g;
+
+	memset(ex, 0, sizeof(*ex));
+	if (s->mode == GD_MODE_STANDBY)
+		return 0;
+	if (s->next_k == 0) {
+		if (s->has_pending) {
+			s->active = s->pending;
+			s->has_pending = 0;
+			ex->plan_changed = 1;
+			gd_log(GD_LOG_NOTICE, "sequencer: config %u applied at frame set %llu", s->active.config_id,
+			       (unsigned long long)(s->done + 1));
+		}
+		gd_safety_frame_set_begin(s->safety);
+		ex->boundary = 1;
+		s->in_set = 1;
+	}
+	ex->frame_set = s->done + 1;
+	ex->k = s->next_k;
+	ex->plan = &s->active;
+	s->last_pulses = s->last_width = 0;
+	if (ex->k < GD_GATED_SLICES) {
+		g = &s->active.gates.slice[ex->k];
+		ex->pulses = g->pulse_count;
+		ex->pulse_width_ns = g->pulse_width_ns;
+		ex->want_laser = s->state == GD_STATUS_RUNNING &&
+				 gd_safety_allow(s->safety, now_ns, g->pulse_count, g->pulse_width_ns);
+		if (ex->want_laser) {
+			s->last_pulses = g->pulse_count;
+			s->last_width = g->pulse_width_ns;
+		}
+	}
+	s->next_k = (s->next_k + 1) % GD_EXPOSURES;
+	return 1;
+}
+
+void gd_sequencer_fired(struct gd_sequencer *s, uint64_t now_ns)
+{
+	if (s->last_pulses)
+		gd_safety_record(s->safety, now_ns, s->last_pulses, s->last_width);
+	s->last_pulses = 0;
+}
+
+void gd_sequencer_set_done(struct gd_sequencer *s)
+{
+	s->done++;
+	s->in_set = 0;
+}
+
+enum gd_status_state gd_sequencer_state(const struct gd_sequencer *s) { return s->state; }
+enum gd_can_mode gd_sequencer_mode_of(const struct gd_sequencer *s) { return s->mode; }
+const struct gd_timing_plan *gd_sequencer_active(const struct gd_sequencer *s) { return &s->active; }
+int gd_sequencer_pending(const struct gd_sequencer *s) { return s->has_pending; }
+uint64_t gd_sequencer_frame_sets(const struct gd_sequencer *s) { return s->done; }
+struct gd_safety *gd_sequencer_safety(struct gd_sequencer *s) { return s->safety; }
+double gd_sequencer_frame_set_rate(const struct gd_sequencer *s) { return s->tl.sensor_rate_hz / GD_EXPOSURES; }
