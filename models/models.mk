@@ -1,4 +1,22 @@
-# training / export rules (owned by the model work). Placeholder until it lands.
-.PHONY: setup-train model
-setup-train: setup ## install torch and the training deps into .venv
-model: setup-train ## retrain and re-export the shipped INT8 models
+# Training / export of the Gated2Depth generator (models/). The runtime never needs torch:
+# `setup-train` adds it (from PyPI, with its CUDA libraries, ~3 GB, ~70 s here) on top of `setup`.
+.PHONY: setup-train model model-ship test-models
+
+TRAIN_STAMP := $(VENV)/.setup-train-done
+MODEL_WORK ?= $(CACHE)/model
+TRAIN_ENV := PYTHONPATH=$(ROOT)/models
+
+setup-train: $(TRAIN_STAMP) ## install torch and the training deps into .venv
+
+$(TRAIN_STAMP): models/requirements-train.lock $(SETUP_STAMP)
+	$(PY) -m pip install -q -r models/requirements-train.lock
+	touch $@
+
+model: setup-train ## retrain and re-export the shipped INT8 models (short CPU schedule, ~50 min on 2 cores)
+	$(TRAIN_ENV) nice -n 5 $(PY) -m gatedepth_train.make_model --work $(MODEL_WORK)
+
+model-ship: setup-train ## re-export, quantise, evaluate and write the model cards from existing runs
+	$(TRAIN_ENV) nice -n 5 $(PY) -m gatedepth_train.make_model --work $(MODEL_WORK) --steps ship
+
+test-models: setup-train ## training/export tests that need torch (one tiny training step, ONNX/INT8 round trip)
+	$(TRAIN_ENV) $(PY) -m pytest -q tests/unit/test_model_train.py

@@ -183,12 +183,12 @@ class Trainer:
             batch = {k: v.to(self.device) for k, v in next(sim).items()}
             out = self.supervised(batch, train_d)
             loss = out["loss_g"] if stage != 3 else o.lambda_sup3 * out["loss_g"]
-            logs = {k: float(v) for k, v in out.items() if k != "fake"}
+            logs = {k: float(v.detach()) for k, v in out.items() if k != "fake"}
             if stage == 3:
                 rbatch = {k: v.to(self.device) for k, v in next(real).items()}
                 rout = self.self_supervised(rbatch)
                 loss = loss + rout["loss_r"]
-                logs.update({k: float(v) for k, v in rout.items()})
+                logs.update({k: float(v.detach()) for k, v in rout.items()})
             self.opt_g.zero_grad(set_to_none=True)
             loss.backward()
             self.opt_g.step()
@@ -198,7 +198,7 @@ class Trainer:
                 self.opt_d.zero_grad(set_to_none=True)
                 d_loss.backward()
                 self.opt_d.step()
-                logs["loss_d"] = float(d_loss)
+                logs["loss_d"] = float(d_loss.detach())
             self.step += 1
             bar.set_postfix({k: f"{v:.4f}" for k, v in logs.items() if k in ("l1", "render", "loss_d")})
             if self.rank == 0 and (self.step % o.log_every == 0 or self.step == n_steps):

@@ -1,0 +1,102 @@
+"""`make model`: simulate -> train (paper + real-time, stages 1-2, then 3) -> export -> INT8 -> evaluate ->
+model cards in models/quantized/. Every step is skipped when its output exists (resumable).
+
+The default schedule is the short CPU schedule the shipped models were trained with; ``--schedule
+full`` is the one to run on GPUs (paper-like iteration counts at full width and larger crops).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from gatedepth import MODELS_DIR, REPO_ROOT
+
+# Per variant: architecture, width, crop, batch, and the steps of stages 1, 2, 3.
+SCHEDULES: dict[str, dict[str, dict]] = {
+    "short": {
+        "paper": {"arch": "paper", "width": 32, "crop": (128, 256), "batch": 4, "steps": (550, 400, 120)},
+        "realtime": {"arch": "realtime", "width": 16, "crop": (128, 256), "batch": 4,
+                     "steps": (1000, 600, 150)},
+    },
+    "full": {
+        "paper": {"arch": "paper", "width": 32, "crop": (256, 512), "batch": 8,
+                  "steps": (60000, 40000, 10000)},
+        "realtime": {"arch": "realtime", "width": 16, "crop": (256, 512), "batch": 16,
+                     "steps": (60000, 40000, 10000)},
+    },
+}
+REAL_EXAMPLE = REPO_ROOT.parent / "shared" / "data" / "real" / "gated2gated_example"
+
+
+def sh(cmd: list[str], env: dict[str, str] | None = None) -> None:
+    print("+", " ".join(cmd), flush=True)
+    subprocess.run(cmd, check=True, env={**os.environ, **(env or {})})
+
+
+def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: str, init: Path | None,
+              data: Path) -> list[str]:
+    steps = variant["steps"]
+    launcher = [sys.executable, "-m", "gatedepth_train.train"]
+    if opts.nproc > 1:
+        launcher = [sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={opts.nproc}",
+                    "-m", "gatedepth_train.train"]
+    cmd = [*launcher, "--data_path", str(data), "--run_dir", str(run_dir), "--arch", variant["arch"],
+           "--width", str(variant["width"]), "--stages", stages, "--steps1", str(steps[0]),
+           "--steps2", str(steps[1]), "--steps3", str(steps[2]), "--crop_h", str(variant["crop"][0]),
+           "--crop_w", str(variant["crop"][1]), "--batch_size", str(variant["batch"]),
+           "--seed", str(opts.seed), "--threads", str(opts.threads), "--real_path", str(opts.real)]
+    return cmd + (["--init", str(init)] if init is not None else [])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="example: PYTHONPATH=models python -m gatedepth_train.make_model "
+                                       "--work .cache/model")
+    p.add_argument("--work", type=Path, default=REPO_ROOT / ".cache" / "model", help="work folder")
+    p.add_argument("--schedule", choices=sorted(SCHEDULES), default="short")
+    p.add_argument("--variants", default="paper,realtime")
+    p.add_argument("--sim_frames", type=int, default=300)
+    p.add_argument("--sim_seed", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="training seed")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--nproc", type=int, default=1, help="processes per node (torchrun DDP) for training")
+    p.add_argument("--real", type=Path, default=REAL_EXAMPLE, help="unlabelled real frames for stage 3")
+    p.add_argument("--out", type=Path, default=MODELS_DIR, help="where the INT8 models and cards go")
+    p.add_argument("--docs", type=Path, default=REPO_ROOT / "runtime" / "docs", help="README pictures")
+    p.add_argument("--steps", choices=["all", "train", "ship"], default="all",
+                   help="train: only simulate+train; ship: only export/quantise/evaluate/cards")
+    opts = p.parse_args(argv)
+    work = opts.work
+    work.mkdir(parents=True, exist_ok=True)
+    data = work / "sim"
+    variants = [v for v in opts.variants.split(",") if v]
+    if opts.steps in ("all", "train"):
+        if not (data / "splits" / "train.txt").exists():
+            sh([sys.executable, "-m", "gatedepth", "simulate", "--out", str(data), "--frames",
+                str(opts.sim_frames), "--seed", str(opts.sim_seed)])
+        for name in variants:
+            v = SCHEDULES[opts.schedule][name]
+            base, s3 = work / "runs" / name, work / "runs" / f"{name}_stage3"
+            if not (base / "generator.pt").exists():
+                sh(train_cmd(opts, v, base, "1,2", None, data))
+            if not (s3 / "generator.pt").exists():
+                sh(train_cmd(opts, v, s3, "3", base / "generator.pt", data))
+    if opts.steps in ("all", "ship"):
+        from .ship import ship
+
+        ship(work, data, variants, opts, SCHEDULES[opts.schedule])
+    return 0
+
+
+def copy(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dst)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

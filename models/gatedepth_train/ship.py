@@ -1,0 +1,315 @@
+"""Export, quantise, evaluate and ship: INT8 ONNX + model cards in models/quantized/, README pictures.
+
+Evaluation is the paper's protocol on the held-out simulated test splits (dense ground truth, 3-150 m)
+for least squares, FP32 and INT8 of every trained network. The real frame (no ground truth) is
+judged by the re-rendering residual (how well the predicted depth explains the three slices through
+the calibrated profiles with a free albedo and ambient per pixel) and by agreement with least squares
+where the scene is illuminated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import subprocess
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+from gatedepth import REPO_ROOT
+from gatedepth.dataset import Dataset
+from gatedepth.decoders import LsqDecoder
+from gatedepth.gates import default_gates
+from gatedepth.measurement import default_sensor
+from gatedepth.metrics import SIM_CLIP, aggregate, compute_metrics, format_table
+from gatedepth.model_runtime import FULL_SCALE_DN, normalise, pad_to_stride, sha256_of
+from gatedepth.profiles import profiles_for
+from gatedepth.visualize import colorize_depth, gray10, write_png
+from tqdm import tqdm
+
+from .export import export_onnx, load_generator
+from .quantize import FrameReader, quantize_int8
+
+TEST_SPLITS = ("test_day", "test_night")
+CALIB_FRAMES = 16
+STAGE3_TOLERANCE_D1 = 0.5  # ship the stage-3 model unless it costs more than this on simulated delta1
+ILLUMINATED_SPREAD_DN = 55
+
+
+def session(path: Path) -> ort.InferenceSession:
+    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+
+
+def run_net(sess: ort.InferenceSession, x: np.ndarray, stride: int = 16) -> np.ndarray:
+    h, w = x.shape[1:]
+    out = sess.run(None, {sess.get_inputs()[0].name: pad_to_stride(x, stride)[None].astype(np.float32)})[0]
+    return np.clip(out[0, 0, :h, :w], 1.0, 150.0)
+
+
+def build(work: Path, data: Path, name: str, tag: str, run: Path, dark: tuple[float, ...]) -> dict[str, Path]:
+    exp = work / "export"
+    fp32, int8 = exp / f"{name}_{tag}_fp32.onnx", exp / f"{name}_{tag}_int8.onnx"
+    if not fp32.exists():
+        gen, _ = load_generator(run / "generator.pt")
+        export_onnx(gen, fp32)
+    if not int8.exists():
+        ids = Dataset(data).read_split("train")
+        step = max(1, len(ids) // CALIB_FRAMES)
+        quantize_int8(fp32, int8, FrameReader(data, ids[::step][:CALIB_FRAMES], dark, 16))
+    return {"fp32": fp32, "int8": int8}
+
+
+def evaluate(data: Path, nets: dict[str, Path], dark: tuple[float, ...],
+             max_frames: int) -> tuple[dict[str, dict[str, dict]], dict]:
+    ds, gates = Dataset(data), default_gates()
+    lsq = LsqDecoder()
+    sessions = {k: session(p) for k, p in nets.items()}
+    results: dict[str, dict[str, dict]] = {}
+    example: dict = {}
+    for split in TEST_SPLITS:
+        try:
+            ids = ds.read_split(split)[:max_frames]
+        except ValueError:
+            continue
+        per: dict[str, list] = {"lsq": [], **{k: [] for k in sessions}}
+        for fid in tqdm(ids, desc=f"evaluate {split}"):
+            slices, ambient, gt = ds.read_slices(fid), ds.read_ambient(fid), ds.read_dense(fid)
+            d_lsq, valid = lsq.decode(slices, ambient, gates)
+            per["lsq"].append(compute_metrics(np.where(valid, d_lsq, 0.0), gt, clip=SIM_CLIP))
+            x = normalise(slices, ambient, np.asarray(dark))
+            preds = {}
+            for k, s in sessions.items():
+                preds[k] = run_net(s, x)
+                per[k].append(compute_metrics(preds[k], gt, clip=SIM_CLIP))
+            if not example.get(split):
+                example[split] = {"id": fid, "slices": slices, "gt": gt, "lsq": np.where(valid, d_lsq, 0.0),
+                                  **preds}
+        results[split] = {k: aggregate(v) for k, v in per.items()}
+    return results, example
+
+
+def rerender_residual(slices: np.ndarray, depth: np.ndarray, profiles: object,
+                      dark: np.ndarray, mask: np.ndarray) -> float:
+    """RMS (DN) of z - (alpha C(d) + a) with the per-pixel least-squares alpha, a (3 slices, 2 unknowns)."""
+    z = slices.reshape(3, -1)[:, mask.ravel()].astype(np.float64) - dark[:3, None]
+    c = np.asarray(profiles(depth.ravel()[mask.ravel()].astype(np.float64))).T  # (3, n)
+    # Normal equations of [c, 1] per pixel.
+    s_cc, s_c, n = (c * c).sum(0), c.sum(0), 3.0
+    s_cz, s_z = (c * z).sum(0), z.sum(0)
+    det = s_cc * n - s_c**2
+    det = np.where(np.abs(det) < 1e-9, 1e-9, det)
+    alpha = (s_cz * n - s_c * s_z) / det
+    amb = (s_cc * s_z - s_c * s_cz) / det
+    res = z - (alpha * c + amb)
+    return float(np.sqrt(np.mean(res**2)))
+
+
+def real_frame(nets: dict[str, Path], dark: tuple[float, ...], real: Path, docs: Path) -> dict[str, dict]:
+    ds, gates = Dataset(real), default_gates()
+    fid = ds.ids()[0]
+    slices = ds.read_slices(fid)
+    profiles = profiles_for(gates)
+    d_lsq, valid = LsqDecoder().decode(slices, None, gates)
+    spread = slices.max(0).astype(np.int32) - slices.min(0)
+    lit = (spread >= ILLUMINATED_SPREAD_DN) & (slices.max(0) < 1020) & valid & (d_lsq > 3) & (d_lsq < 80)
+    x = normalise(slices, None, np.asarray(dark))
+    darr = np.asarray(dark, dtype=np.float64)
+    out = {"lsq": {"rerender_rms_dn": rerender_residual(slices, d_lsq, profiles, darr, lit)}}
+    depths = {"least squares": np.where(valid, d_lsq, 0.0)}
+    for k, p in nets.items():
+        d = run_net(session(p), x)
+        ratio = np.maximum(d[lit] / d_lsq[lit], d_lsq[lit] / d[lit])
+        out[k] = {"rerender_rms_dn": rerender_residual(slices, d, profiles, darr, lit),
+                  "agree_lsq_delta1": float(100 * np.mean(ratio < 1.25)),
+                  "median_rel_diff_lsq": float(np.median(np.abs(d[lit] - d_lsq[lit]) / d_lsq[lit]))}
+        depths[k] = d
+    out["_pixels"] = {"illuminated_scored": int(lit.sum())}
+    tiles = [("real slices (mean)", cv2.cvtColor(gray10(slices.mean(0)), cv2.COLOR_GRAY2BGR))]
+    tiles += [(k, colorize_depth(v)) for k, v in depths.items()]
+    write_png(docs / "model_real_frame.png", mosaic(tiles))
+    return out
+
+
+def mosaic(tiles: list[tuple[str, np.ndarray]], cols: int = 2,
+           size: tuple[int, int] = (640, 360)) -> np.ndarray:
+    imgs = []
+    for label, img in tiles:
+        t = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+        cv2.putText(t, label, (10, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2, cv2.LINE_AA)
+        imgs.append(t)
+    while len(imgs) % cols:
+        imgs.append(np.zeros_like(imgs[0]))
+    rows = [np.hstack(imgs[i:i + cols]) for i in range(0, len(imgs), cols)]
+    return np.vstack(rows)
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.run(["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, schedule: dict) -> None:
+    sensor, gates = default_sensor(), default_gates()
+    dark = tuple(float(d) for d in sensor.dark_levels)
+    profiles = profiles_for(gates)
+    nets: dict[str, Path] = {}
+    for name in variants:
+        for tag, run in (("stage2", work / "runs" / name), ("stage3", work / "runs" / f"{name}_stage3")):
+            if (run / "generator.pt").exists():
+                for prec, path in build(work, data, name, tag, run, dark).items():
+                    nets[f"{name}_{tag}_{prec}"] = path
+    results, example = evaluate(data, nets, dark, max_frames=getattr(opts, "eval_frames", 50))
+    real = real_frame({k: v for k, v in nets.items() if k.endswith("_int8")}, dark, opts.real, opts.docs)
+    (work / "eval.json").write_text(json.dumps({"sim": results, "real": real}, indent=1))
+    meta_path = data / "simulation.json"
+    sim_meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    tables = []
+    for split, res in results.items():
+        tables.append(format_table([(k, v) for k, v in res.items()], title=f"{split} (simulated, dense GT)"))
+    (work / "results.txt").write_text("\n\n".join(tables) + "\n\nreal frame:\n" + json.dumps(real, indent=1))
+    print("\n\n".join(tables))
+    print(json.dumps(real, indent=1))
+    if example:
+        split = next(iter(example))
+        ex = example[split]
+        tiles = [("slices (mean)", cv2.cvtColor(gray10(ex["slices"].mean(0)), cv2.COLOR_GRAY2BGR)),
+                 ("ground truth", colorize_depth(ex["gt"])), ("least squares", colorize_depth(ex["lsq"]))]
+        tiles += [(k, colorize_depth(ex[k])) for k in nets if k.endswith("_int8")]
+        write_png(opts.docs / "model_sim_test.png", mosaic(tiles))
+
+    for name in variants:
+        def d1(tag: str, name: str = name) -> float:
+            key = f"{name}_{tag}_int8"
+            vals = [res[key]["delta1"] for res in results.values() if key in res]
+            return float(np.mean(vals)) if vals else float("nan")
+        keep3 = f"{name}_stage3_int8" in nets and d1("stage3") >= d1("stage2") - STAGE3_TOLERANCE_D1
+        tag = "stage3" if keep3 else "stage2"
+        src = nets[f"{name}_{tag}_int8"]
+        dst = Path(opts.out) / f"gated2depth_{name}_int8.onnx"
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        data_bytes = src.read_bytes()
+        dst.write_bytes(data_bytes)
+        v = schedule[name]
+        run_dir = work / "runs" / (name if tag == "stage2" else f"{name}_stage3")
+        card = {
+            "format": "gatedepth-model-card/1",
+            "name": f"gated2depth-{name}-int8",
+            "file": dst.name,
+            "sha256": sha256_of(data_bytes),
+            "size_bytes": len(data_bytes),
+            "architecture": {"arch": v["arch"], "width": v["width"],
+                             "description": ARCH_TEXT[v["arch"]]},
+            "stages": "1,2,3" if tag == "stage3" else "1,2",
+            "shipped_stage_rule": "stage 3 unless it lowers simulated INT8 delta1 by more than "
+                                  f"{STAGE3_TOLERANCE_D1}",
+            "calibration_id": profiles.calibration_id,
+            "gates": gates.to_dict(),
+            "dark_levels": list(dark),
+            "stride": 16,
+            "input": {"name": "slices", "shape": ["N", 3, "H", "W"], "dtype": "float32",
+                      "preprocessing": "per slice (z_i - dark_i - (ambient - dark_ambient)) / 1023, ambient "
+                                       "term only if an ambient exposure exists; clip [-0.1, 1]; pad H, W "
+                                       "(edge) to a multiple of 16",
+                      "full_scale_dn": FULL_SCALE_DN},
+            "output": {"name": "depth", "shape": ["N", 1, "H", "W"], "unit": "m", "min_depth_m": 1.0,
+                       "max_depth_m": 150.0},
+            "quantization": "onnxruntime static QDQ, per-channel int8 weights, uint8 activations, MinMax "
+                            f"calibration on {CALIB_FRAMES} simulated training frames (368x640 crops); "
+                            "2x2 ConvTranspose rewritten as 1x1 Conv + DepthToSpace; output conv FP32",
+            "training": {
+                "command": "make model  (PYTHONPATH=models python -m gatedepth_train.make_model)",
+                "schedule": opts.schedule, "crop": list(v["crop"]), "batch": v["batch"],
+                "steps_stage1_2_3": list(v["steps"]),
+                "full_schedule_steps": list(FULL_STEPS[name]),
+                "config": json.loads((run_dir / "config.json").read_text()),
+                "data": {"simulator": "gatedepth simulate", "frames": opts.sim_frames, "seed": opts.sim_seed,
+                         "simulation_json": sim_meta if len(json.dumps(sim_meta)) < 4000 else "see dataset"},
+                "real_frames_stage3": str(Path(opts.real).name),
+                "repo_commit": git_commit(),
+                "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            },
+            "metrics_sim_test": {split: {k: res[k] for k in res if k == "lsq" or k.startswith(name)}
+                                 for split, res in results.items()},
+            "real_frame": {k: v for k, v in real.items() if k == "lsq" or k.startswith(name)},
+        }
+        dst.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
+        dst.with_suffix(".md").write_text(card_markdown(card, results, name))
+        print(f"shipped {dst} ({len(data_bytes) / 1e6:.1f} MB, {tag})")
+
+
+FULL_STEPS = {"paper": (60000, 40000, 10000), "realtime": (60000, 40000, 10000)}
+ARCH_TEXT = {
+    "paper": "Gated2Depth multi-scale U-Net: encoder 32-64-128-256-512 (two 3x3 conv + LeakyReLU 0.2 per "
+             "level, 2x2 max-pool), decoder 2x2 stride-2 transposed convs + skip concatenation, 1x1 "
+             "outputs at 1, 1/2, 1/4 (only full scale exported)",
+    "realtime": "real-time variant: stride-2 stem, depthwise-separable encoder 16-32-64-96 down to 1/16, "
+                "decoder with 2x2 transposed convs + skips to 1/2, guided 2x upsampling fused with the raw "
+                "slices at full resolution; outputs at 1, 1/2, 1/4 (only full scale exported)",
+}
+
+
+def card_markdown(card: dict, results: dict, name: str) -> str:
+    t = card["training"]
+    steps = " / ".join(str(s) for s in t["steps_stage1_2_3"])
+    full = " / ".join(str(s) for s in t["full_schedule_steps"])
+    gate_rows = [[s["delay_ns"], s["gate_width_ns"], s["pulse_width_ns"], s["pulse_count"]]
+                 for s in card["gates"]["slices"]]
+    rows = []
+    for split, res in results.items():
+        for k, m in res.items():
+            if k == "lsq" or k.startswith(name):
+                rows.append(f"| {split} | {k} | {m['rmse']:.2f} | {m['ard']:.3f} | {m['mae']:.2f} | "
+                            f"{m['delta1']:.2f} | {m['delta2']:.2f} | {m['delta3']:.2f} | "
+                            f"{m['completeness']:.1f} |")
+    real = "\n".join(f"| {k} | {v.get('rerender_rms_dn', float('nan')):.2f} | "
+                     f"{v.get('agree_lsq_delta1', float('nan')):.1f} |"
+                     for k, v in card["real_frame"].items() if not k.startswith("_"))
+    return f"""# Model card: {card['name']}
+
+File `{card['file']}`, {card['size_bytes'] / 1e6:.2f} MB, sha256 `{card['sha256']}` (the runtime refuses
+the file if this does not match). Machine-readable card: `{Path(card['file']).with_suffix('.json').name}`.
+
+## Architecture
+{card['architecture']['description']}. Base width {card['architecture']['width']}.
+Trained stages: {card['stages']} ({card['shipped_stage_rule']}).
+
+## Bound to
+Calibration id `{card['calibration_id']}` and gate configuration (delay, gate width, pulse width, pulses)
+`{gate_rows}`.
+Frames with other gate settings are not decoded by this model; the runtime falls back to least squares.
+
+## Input / output
+Input `slices` float32 (N, 3, H, W), H and W multiples of {card['stride']}: {card['input']['preprocessing']}.
+Dark levels {card['dark_levels']} (slices 0..2, ambient). Output `depth` float32 (N, 1, H, W) metres,
+clipped to [{card['output']['min_depth_m']}, {card['output']['max_depth_m']}].
+
+## Quantisation
+{card['quantization']}.
+
+## Training
+**Short CPU schedule**: this model was trained on 2 shared CPU cores within a ~45 minute budget:
+{steps} iterations of stages 1 / 2 / 3, batch {t['batch']}, {t['crop'][0]}x{t['crop'][1]} crops of
+full-resolution frames, Adam 1e-4. A full schedule (`--schedule full`, GPUs, `--nproc` for DDP) is
+{full} iterations on 256x512 crops; expect clearly better numbers from it.
+Command: `{t['command']}`. Data: `{t['data']['simulator']} --frames {t['data']['frames']} --seed
+{t['data']['seed']}` (repo commit `{t['repo_commit']}`); stage 3 on the unlabelled real frame
+`{t['real_frames_stage3']}`. Trained {t['date']}.
+
+## Metrics (held-out simulated test split, dense ground truth, 3-150 m)
+| split | method | RMSE [m] | ARD | MAE [m] | δ1 [%] | δ2 [%] | δ3 [%] | compl. [%] |
+|---|---|---|---|---|---|---|---|---|
+{chr(10).join(rows)}
+
+## Real frame (no ground truth)
+Re-rendering residual (RMS DN of the slices explained by the depth with a free per-pixel albedo and ambient,
+illuminated pixels) and agreement with least squares (δ1 of the ratio, same pixels):
+
+| method | residual [DN] | agreement δ1 [%] |
+|---|---|---|
+{real}
+"""

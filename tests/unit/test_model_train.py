@@ -1,0 +1,169 @@
+"""Training code paths on a tiny network and a tiny synthetic dataset (needs torch: `make test-models`).
+
+CI never trains the shipped models; these tests check that one step of every stage runs, that the
+losses do what the paper says, that the stage-3 re-rendering agrees with the measurement model, that
+checkpoints resume, that DDP runs on CPU with gloo, and the export + INT8 round trip.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "models"))
+REAL = REPO.parent / "shared" / "data" / "real" / "gated2gated_example"
+
+from gatedepth_train import layers  # noqa: E402
+from gatedepth_train.datasets.synthetic import write_synthetic_dataset  # noqa: E402
+from gatedepth_train.networks import build_generator  # noqa: E402
+from gatedepth_train.options import parse  # noqa: E402
+from gatedepth_train.trainer import Trainer  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_synthetic_dataset(tmp_path_factory.mktemp("syn"), frames=5, h=64, w=128, seed=3)
+
+
+def tiny_opts(data: Path, run: Path, stages: str, steps: int = 1, arch: str = "paper") -> list[str]:
+    return ["--data_path", str(data), "--real_path", str(REAL), "--run_dir", str(run), "--arch", arch,
+            "--width", "4", "--stages", stages, "--steps1", str(steps), "--steps2", str(steps),
+            "--steps3", str(steps), "--batch_size", "2", "--crop_h", "64", "--crop_w", "128",
+            "--log_every", "1", "--ckpt_every", "1", "--val_frames", "1", "--threads", "1"]
+
+
+def test_one_step_of_each_stage_logs_finite_losses_and_writes_the_run(tiny_data, tmp_path):
+    run = tmp_path / "run"
+    results = Trainer(parse(tiny_opts(tiny_data, run, "1,2,3"))).train()
+    assert set(results) == {"1", "2", "3"}
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    steps = {r["stage"]: r for r in rows if "step" in r}
+    assert {"loss_d", "l1", "tv", "gan_g"} <= set(steps[1])  # stage 1 trains D
+    assert "loss_d" not in steps[2]  # stage 2: D frozen
+    assert {"render", "loss_r"} <= set(steps[3])  # stage 3: re-rendering loss
+    for r in steps.values():
+        assert all(np.isfinite(v) for k, v in r.items() if isinstance(v, float))
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["calibration_id"] and cfg["stages"] == "1,2,3"
+    assert (run / "generator.pt").exists() and (run / "checkpoints" / "last.pt").exists()
+
+
+def test_stage2_leaves_the_discriminator_unchanged(tiny_data, tmp_path):
+    tr = Trainer(parse(tiny_opts(tiny_data, tmp_path / "run", "2", steps=2)))
+    before = {k: v.clone() for k, v in tr.disc.state_dict().items()}
+    g_before = next(tr.model.gen.parameters()).detach().clone()
+    tr.train()
+    assert all(torch.equal(before[k], v) for k, v in tr.disc.state_dict().items())
+    assert not torch.equal(g_before, next(tr.model.gen.parameters()))
+
+
+def test_training_resumes_from_its_checkpoint(tiny_data, tmp_path):
+    run = tmp_path / "run"
+    Trainer(parse(tiny_opts(tiny_data, run, "1", steps=1))).train()
+    tr = Trainer(parse(tiny_opts(tiny_data, run, "1,2", steps=1)))
+    assert tr.stage_idx == 1  # stage 1 already done: continues with stage 2
+    tr.train()
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["stage"] for r in rows if "step" in r] == [1, 2]
+
+
+def test_sparse_targets_are_averaged_per_bin_and_empty_bins_masked():
+    target = torch.zeros(1, 1, 4, 4)
+    mask = torch.zeros(1, 1, 4, 4, dtype=torch.bool)
+    target[0, 0, 0, 0], target[0, 0, 1, 1] = 0.2, 0.4  # two samples in the top-left bin
+    mask[0, 0, 0, 0] = mask[0, 0, 1, 1] = True
+    binned, bmask = layers.bin_target(target, mask, 2)
+    assert bmask[0, 0].tolist() == [[True, False], [False, False]]
+    assert float(binned[0, 0, 0, 0]) == pytest.approx(0.3)
+    # The loss ignores the empty bins whatever the prediction there.
+    pred = torch.full((1, 1, 2, 2), 0.3)
+    pred[0, 0, 1, 1] = 99.0
+    assert float(layers.masked_l1(pred, binned, bmask)) == pytest.approx(0.0)
+
+
+def test_tv_penalises_vertical_more_and_is_damped_at_image_edges():
+    flat = torch.zeros(1, 3, 8, 8)
+    d_v = torch.zeros(1, 1, 8, 8)
+    d_v[..., 4:, :] = 1.0  # a horizontal depth edge: vertical gradient
+    d_h = d_v.transpose(-1, -2)
+    assert layers.gradient_weighted_tv(d_v, flat) > layers.gradient_weighted_tv(d_h, flat)
+    edge = torch.zeros(1, 3, 8, 8)
+    edge[..., 4:, :] = 0.5  # the slices show the same edge
+    assert layers.gradient_weighted_tv(d_v, edge) < 0.1 * layers.gradient_weighted_tv(d_v, flat)
+
+
+def test_rerendering_agrees_with_the_measurement_model():
+    from gatedepth.gates import default_gates
+    from gatedepth.measurement import default_sensor, expected_exposures
+    from gatedepth.profiles import profiles_for
+    from gatedepth_train.render import ProfileRenderer
+
+    profiles, sensor = profiles_for(default_gates()), default_sensor()
+    depth = np.linspace(4.0, 120.0, 64, dtype=np.float32).reshape(8, 8)
+    albedo = np.full((8, 8), 0.3, np.float32)
+    want = expected_exposures(depth, albedo, 0.0, profiles, sensor)[:3] / 1023.0
+    r = ProfileRenderer(profiles)
+    got = r(torch.from_numpy(depth / 150.0)[None, None], torch.full((1, 1, 8, 8), 0.3 * sensor.albedo_scale),
+            torch.zeros(1, 1, 8, 8), saturation=1e9)[0].numpy()
+    np.testing.assert_allclose(got, want, atol=2e-3 * want.max())
+
+
+def test_stage3_loss_has_gradients_into_depth_and_the_aux_head(tiny_data, tmp_path):
+    tr = Trainer(parse(tiny_opts(tiny_data, tmp_path / "run", "3")))
+    batch = next(tr.batches(3)[1])
+    out = tr.self_supervised(batch)
+    out["loss_r"].backward()
+    assert tr.model.aux.conv[0].weight.grad.abs().sum() > 0
+    assert tr.model.gen.heads[0].weight.grad.abs().sum() > 0
+
+
+def test_ddp_on_cpu_with_gloo_two_processes(tiny_data, tmp_path):
+    run = tmp_path / "ddp"
+    env = {**os.environ, "PYTHONPATH": str(REPO / "models"), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
+           "-m", "gatedepth_train.train", *tiny_opts(tiny_data, run, "1", steps=2)]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["world_size"] == 2
+    assert (run / "generator.pt").exists()
+
+
+@pytest.mark.parametrize("arch", ["paper", "realtime"])
+def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arch):
+    import onnx
+    import onnxruntime as ort
+    from gatedepth.dataset import Dataset
+    from gatedepth_train.export import export_onnx
+    from gatedepth_train.quantize import FrameReader, quantize_int8
+
+    torch.manual_seed(0)
+    gen = build_generator(arch, 4).eval()
+    fp32 = export_onnx(gen, tmp_path / "m_fp32.onnx")
+    model = onnx.load(str(fp32))
+    ops = {n.op_type for n in model.graph.node}
+    assert "ConvTranspose" not in ops and "DepthToSpace" in ops
+    assert model.opset_import[0].version >= 17
+    ids = Dataset(tiny_data).read_split("train")
+    dark = (87.0, 70.0, 87.0, 87.0)
+    reader = FrameReader(tiny_data, ids, dark, 16, crop=(64, 128))
+    int8 = quantize_int8(fp32, tmp_path / "m_int8.onnx", reader)
+    qops = {n.op_type for n in onnx.load(str(int8)).graph.node}
+    assert {"QuantizeLinear", "DequantizeLinear"} <= qops
+    x = FrameReader(tiny_data, ids[-1:], dark, 16, crop=(64, 128)).get_next()["slices"]
+    with torch.no_grad():
+        want = np.clip(gen(torch.from_numpy(x))[0][0].numpy() * 150.0, 0, 150)
+    got32 = ort.InferenceSession(str(fp32)).run(None, {"slices": x})[0]
+    got8 = ort.InferenceSession(str(int8)).run(None, {"slices": x})[0]
+    np.testing.assert_allclose(got32, want, atol=1e-3)
+    spread = float(want.max() - want.min()) + 1e-6
+    assert np.abs(got8 - got32).mean() < 0.05 * spread + 0.05
