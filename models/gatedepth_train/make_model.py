@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     data = work / "sim"
     variants = [v for v in opts.variants.split(",") if v]
     if opts.steps in ("all", "train"):
-        if not (data / "splits" / "train.txt").exists():
+        if not (data / "simulation.json").exists():
             sh([sys.executable, "-m", "gatedepth", "simulate", "--out", str(data), "--frames",
                 str(opts.sim_frames), "--seed", str(opts.sim_seed)])
         for name in variants:

@@ -19,8 +19,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated dataset root (Gated2Depth layout, from `gatedepth simulate`)")
     g.add_argument("--real_path", type=Path, default=None,
                    help="unlabelled gated frames (Gated2Depth layout, no depth) for stage 3")
-    g.add_argument("--train_split", default="train", help="split file name for training")
-    g.add_argument("--val_split", default="val", help="split file name for validation")
+    g.add_argument("--train_split", default="train_day,train_night",
+                   help="split names for training (comma-separated)")
+    g.add_argument("--val_split", default="val_day,val_night", help="split names for validation")
     g.add_argument("--crop_h", type=int, default=256, help="training crop height (full-resolution pixels)")
     g.add_argument("--crop_w", type=int, default=512, help="training crop width")
     g.add_argument("--p_drop_ambient", type=float, default=0.3,

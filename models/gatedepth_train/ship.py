@@ -29,6 +29,7 @@ from gatedepth.profiles import profiles_for
 from gatedepth.visualize import colorize_depth, gray10, write_png
 from tqdm import tqdm
 
+from .datasets import read_ids
 from .export import export_onnx, load_generator
 from .quantize import FrameReader, quantize_int8
 
@@ -55,7 +56,7 @@ def build(work: Path, data: Path, name: str, tag: str, run: Path, dark: tuple[fl
         gen, _ = load_generator(run / "generator.pt")
         export_onnx(gen, fp32)
     if not int8.exists():
-        ids = Dataset(data).read_split("train")
+        ids = read_ids(data, "train_day,train_night")
         step = max(1, len(ids) // CALIB_FRAMES)
         quantize_int8(fp32, int8, FrameReader(data, ids[::step][:CALIB_FRAMES], dark, 16))
     return {"fp32": fp32, "int8": int8}

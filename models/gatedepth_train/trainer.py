@@ -216,7 +216,8 @@ class Trainer:
         ds = GatedDataset(o.data_path, o.val_split, "dense", self.dark_levels)
         self.model.eval()
         errs, ratios = [], []
-        for i in range(min(o.val_frames, len(ds))):
+        picks = np.linspace(0, len(ds) - 1, min(o.val_frames, len(ds))).round().astype(int)
+        for i in sorted(set(picks.tolist())):
             item = ds[i]
             x = item["x"][None].to(self.device)
             pred = predict_full(self.model.gen, x)[0, 0].cpu().numpy() * MAX_DEPTH_M

@@ -153,7 +153,7 @@ def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arc
     ops = {n.op_type for n in model.graph.node}
     assert "ConvTranspose" not in ops and "DepthToSpace" in ops
     assert model.opset_import[0].version >= 17
-    ids = Dataset(tiny_data).read_split("train")
+    ids = Dataset(tiny_data).read_split("train_day")
     dark = (87.0, 70.0, 87.0, 87.0)
     reader = FrameReader(tiny_data, ids, dark, 16, crop=(64, 128))
     int8 = quantize_int8(fp32, tmp_path / "m_int8.onnx", reader)

@@ -27,9 +27,12 @@ ILLUMINATED_DN = 20  # max - min over the slices below this carries no laser sig
 
 
 def read_ids(root: Path, split: str | None) -> list[str]:
-    """Ids of ``split`` (a split name or file), or every frame when ``split`` is None."""
+    """Ids of ``split`` (split names or files, comma-separated), or every frame when ``split`` is None."""
     ds = Dataset(Path(root))
-    ids = ds.read_split(split) if split is not None else ds.ids()
+    if split is None:
+        ids = ds.ids()
+    else:
+        ids = [i for part in split.split(",") if part.strip() for i in ds.read_split(part.strip())]
     if not ids:
         raise DatasetError(f"{root}: no frames")
     return ids

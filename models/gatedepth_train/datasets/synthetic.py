@@ -47,6 +47,6 @@ def write_synthetic_dataset(root: Path, frames: int = 6, h: int = 64, w: int = 1
                             lidar_depth=lidar.astype(np.float32))
         ids.append(fid)
     n_val = max(1, frames // 4)
-    writer.write_splits({"train": ids[:-n_val], "val": ids[-n_val:], "test_day": ids[-n_val:],
-                         "test_night": ids[-n_val:]})
+    writer.write_splits({"train_day": ids[:-n_val], "train_night": ids[:-n_val], "val_day": ids[-n_val:],
+                         "val_night": ids[-n_val:], "test_day": ids[-n_val:], "test_night": ids[-n_val:]})
     return Path(root)
