@@ -1,0 +1,123 @@
+"""`gatedepth simulate` writes a complete Gated2Depth-layout dataset, split by sequence."""
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+from gatedepth.cli import main
+from gatedepth.dataset import AMBIENT_DIR, DENSE_DIR, LIDAR_DIR, SLICE_DIRS, SPLIT_NAMES, Dataset
+
+
+def run_simulate(out, *extra):
+    args = ["simulate", "--out", str(out), "--frames", "12", "--seed", "3", "--size", "160x90",
+            "--seq-len", "2", "--night-ratio", "0.5", *extra]
+    assert main(args) == 0
+
+
+def digest(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_simulate_writes_all_folders_splits_and_matching_sizes(tmp_path):
+    out = tmp_path / "ds"
+    run_simulate(out, "--fog-prob", "0.5")
+    for d in (*SLICE_DIRS, AMBIENT_DIR, DENSE_DIR, LIDAR_DIR):
+        assert len(list((out / d).iterdir())) == 12, d
+    for name in SPLIT_NAMES:
+        assert (out / "splits" / f"{name}.txt").is_file(), name
+    assert not (out / ".partial").exists()
+    ds = Dataset(out, shape=(90, 160))
+    ids = ds.ids()
+    assert len(ids) == 12
+    listed = []
+    for name in SPLIT_NAMES:
+        listed += (out / "splits" / f"{name}.txt").read_text().split()
+    assert sorted(listed) == ids  # every frame in exactly one split
+    for i in ids[:3]:
+        slices = ds.read_slices(i)
+        dense, lidar = ds.read_dense(i), ds.read_lidar(i)
+        assert slices.shape == (3, 90, 160) and ds.read_ambient(i).shape == (90, 160)
+        assert dense.shape == lidar.shape == (90, 160)
+        assert (dense > 0).mean() > 0.5 and 0 < (lidar > 0).sum() < (dense > 0).sum()
+        pts = lidar > 0
+        np.testing.assert_array_equal(lidar[pts], dense[pts])
+    meta = json.loads((out / "simulation.json").read_text())
+    conds = {s["night"] for s in meta["sequences"]}
+    assert conds == {True, False}  # both day and night
+
+
+def test_splits_hold_out_whole_sequences(tmp_path):
+    out = tmp_path / "ds"
+    run_simulate(out)
+    seq_split = {}
+    for name in SPLIT_NAMES:
+        for i in (out / "splits" / f"{name}.txt").read_text().split():
+            seq = i.rsplit("_", 1)[0]
+            assert seq_split.setdefault(seq, name) == name, f"sequence {seq} in two splits"
+    assert any(v.startswith("test") for v in seq_split.values())
+    assert any(v.startswith("train") for v in seq_split.values())
+    # Night and day sequences land in the matching split files.
+    meta = json.loads((out / "simulation.json").read_text())
+    for s in meta["sequences"]:
+        name = seq_split[f"sim0003_{s['sequence']:04d}"]
+        assert name.endswith("night" if s["night"] else "day")
+
+
+def test_simulate_is_deterministic_per_seed(tmp_path):
+    run_simulate(tmp_path / "a")
+    run_simulate(tmp_path / "b")
+    for d, ext in ((SLICE_DIRS[0], "png"), (LIDAR_DIR, "npz"), (DENSE_DIR, "npz")):
+        name = f"sim0003_0002_00001.{ext}"
+        assert digest(tmp_path / "a" / d / name) == digest(tmp_path / "b" / d / name)
+
+
+def test_interrupted_run_leaves_no_half_written_sample(tmp_path, monkeypatch):
+    from gatedepth.commands import simulate
+
+    calls = {"n": 0}
+    real_move = simulate._move_sample
+
+    def interrupted(partial, root, sample_id):
+        calls["n"] += 1
+        if calls["n"] == 4:  # killed half-way through moving the 4th sample into place
+            real_order = simulate.ORDER
+            monkeypatch.setattr(simulate, "ORDER", real_order[:3])
+            real_move(partial, root, sample_id)
+            monkeypatch.setattr(simulate, "ORDER", real_order)
+            raise KeyboardInterrupt
+        real_move(partial, root, sample_id)
+
+    monkeypatch.setattr(simulate, "_move_sample", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        simulate.run(simulate_args(tmp_path / "ds"))
+    ds = Dataset(tmp_path / "ds")
+    ids = ds.ids()
+    assert len(ids) == 3  # the sample being moved is not listed: gated0 goes last
+    for i in ids:
+        assert ds.read_slices(i).shape[0] == 3
+        assert ds.read_dense(i) is not None and ds.read_lidar(i) is not None
+    # A rerun cleans the staging folder and completes.
+    monkeypatch.setattr(simulate, "_move_sample", real_move)
+    assert simulate.run(simulate_args(tmp_path / "ds")) == 0
+    assert len(Dataset(tmp_path / "ds").ids()) == 12 and not (tmp_path / "ds" / ".partial").exists()
+
+
+def simulate_args(out):
+    import argparse
+
+    from gatedepth.commands import simulate
+
+    p = argparse.ArgumentParser()
+    simulate.register(p)
+    return p.parse_args(["--out", str(out), "--frames", "12", "--seed", "3", "--size", "160x90",
+                         "--seq-len", "2"])
+
+
+@pytest.mark.parametrize("bad", [["--size", "12x"], ["--frames", "0"], ["--night-ratio", "2"]])
+def test_bad_arguments_fail_with_a_message(tmp_path, capsys, bad):
+    args = ["simulate", "--out", str(tmp_path / "x"), "--frames", "2", *bad]
+    if "--frames" in bad:
+        args = ["simulate", "--out", str(tmp_path / "x"), *bad]
+    assert main(args) != 0
+    assert "simulate" in capsys.readouterr().err
