@@ -2,11 +2,18 @@
 ||z - alpha * C(r)||^2, with z the three slices minus dark level and ambient.
 
 For fixed r the best alpha is closed form, alpha = z.C / C.C, so the fit depends only on the
-direction of z: the slices normalised by their sum leave two numbers per pixel, and a precomputed
-2-D table over those two numbers gives the global minimum on a grid of ranges. A few vectorised
-Gauss-Newton steps on r (variable projection: alpha eliminated) then refine it to the same optimum
-a Levenberg-Marquardt fit reaches. Non-illuminated pixels (max - min over the slices < 55) and
-pixels whose best fit needs a negative albedo are marked invalid.
+direction of z: the slices normalised by their sum leave two numbers (u, v) per pixel. Two
+precomputed tables answer most of the work:
+
+* a fine 2-D table of the optimal range over (u, v), interpolated bilinearly per pixel. It is built
+  once per set of profiles by a global search over a range grid on a coarse (u, v) table, then
+  refined by Gauss-Newton at every node;
+* a fine 1-D range table of C(r) and dC/dr for the per-pixel polish: one (by default) vectorised
+  Gauss-Newton step on r with alpha projected out (variable projection), kept only where it lowers
+  the residual, which lands on the optimum a Levenberg-Marquardt fit reaches.
+
+Non-illuminated pixels (max - min over the slices < 55) and pixels whose best fit needs a negative
+albedo are marked invalid.
 """
 
 from __future__ import annotations
@@ -18,112 +25,169 @@ import numpy as np
 from gatedepth.profiles import Profiles
 
 VALID_MIN_SPREAD = 55  # DN: max - min over the three slices below this = not illuminated
+UV_LO, UV_HI = -0.25, 1.25  # table domain of z_i / sum(z); noise can push a pixel slightly outside [0, 1]
 
 
 @dataclass
 class LsqTables:
-    """Range table (C and dC/dr on a fine uniform grid) and the 2-D start table over (z0/S, z1/S)."""
+    """Range table (C and dC/dr on a fine uniform grid) and the 2-D start tables over (u, v)."""
 
     r_min: float
     r_max: float
     step_m: float
     cols: list[np.ndarray]  # 6 x (n,) float32: C_0..2, dC_0..2/dr at r_min + k * step
-    lut: np.ndarray  # (lut_size, lut_size) float32 start range per normalised cell
-    lut_lo: float
-    lut_scale: float  # cells per unit of normalised coordinate
+    coarse: np.ndarray  # (m, m) float32 global-search range at cell centres
+    fine: np.ndarray  # (n + 1, n + 1) float32 optimal range at nodes, for bilinear lookup
 
 
-def build_tables(profiles: Profiles, r_min: float = 3.0, r_max: float = 150.0, step_m: float = 0.002,
-                 lut_size: int = 256, lut_lo: float = -0.25, lut_hi: float = 1.25,
-                 search_step_m: float = 0.1) -> LsqTables:
-    r = np.arange(r_min, r_max + step_m / 2, step_m)
-    c = profiles(r)
-    dc = np.gradient(c, step_m, axis=0)
-    cols = [np.ascontiguousarray(a, dtype=np.float32) for a in (*c.T, *dc.T)]
-    # Start table: for the unit direction of each cell centre, the grid range with the largest
-    # cosine to C(r) (= the least residual once alpha >= 0 is chosen optimally).
+def _coarse_search(profiles: Profiles, r_min: float, r_max: float, size: int,
+                   search_step_m: float) -> np.ndarray:
+    """For the unit direction of each cell centre, the grid range whose profile direction has the
+    largest cosine with it (= the least residual once alpha >= 0 is chosen optimally)."""
     rs = np.arange(r_min, r_max + search_step_m / 2, search_step_m)
     cs = profiles(rs)
     norm = np.linalg.norm(cs, axis=1)
     ok = norm > 1e-9
     rs, chat = rs[ok], cs[ok] / norm[ok, None]
-    centres = lut_lo + (np.arange(lut_size) + 0.5) * (lut_hi - lut_lo) / lut_size
+    centres = UV_LO + (np.arange(size) + 0.5) * (UV_HI - UV_LO) / size
     u, v = np.meshgrid(centres, centres, indexing="ij")
     d = np.stack([u, v, 1.0 - u - v], axis=-1).reshape(-1, 3)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     best = np.empty(d.shape[0], dtype=np.float32)
     for s in range(0, d.shape[0], 8192):
-        cos = d[s:s + 8192] @ chat.T
-        best[s:s + 8192] = rs[np.argmax(cos, axis=1)]
-    return LsqTables(r_min, r_max, step_m, cols, best.reshape(lut_size, lut_size), lut_lo,
-                     lut_size / (lut_hi - lut_lo))
+        best[s:s + 8192] = rs[np.argmax(d[s:s + 8192] @ chat.T, axis=1)]
+    return best.reshape(size, size)
+
+
+def build_tables(profiles: Profiles, r_min: float = 3.0, r_max: float = 150.0, step_m: float = 0.002,
+                 coarse_size: int = 256, fine_size: int = 1024, search_step_m: float = 0.1) -> LsqTables:
+    r = np.arange(r_min, r_max + step_m / 2, step_m)
+    c = profiles(r)
+    dc = np.gradient(c, step_m, axis=0)
+    cols = [np.ascontiguousarray(a, dtype=np.float32) for a in (*c.T, *dc.T)]
+    coarse = _coarse_search(profiles, r_min, r_max, coarse_size, search_step_m)
+    tables = LsqTables(r_min, r_max, step_m, cols, coarse, np.zeros((2, 2), np.float32))
+    # Fine table: every node direction fitted from the coarse start with a few Gauss-Newton steps.
+    nodes = (UV_LO + np.arange(fine_size + 1) * (UV_HI - UV_LO) / fine_size).astype(np.float32)
+    u, v = np.meshgrid(nodes, nodes, indexing="ij")
+    d = np.stack([u.ravel(), v.ravel(), (1 - u - v).ravel()]).astype(np.float32)
+    solver = _Solver(tables, r_min, r_max)
+    r_nodes = solver.refine(d[0], d[1], d[2], solver.coarse_start(d[0], d[1], d[2]), iterations=4)[0]
+    tables.fine = r_nodes.reshape(fine_size + 1, fine_size + 1)
+    return tables
 
 
 @dataclass
-class LeastSquares:
-    """Fast per-pixel fit for one set of profiles; :meth:`fit` works on (3, N) or (3, H, W) signals."""
+class _Solver:
+    tables: LsqTables
+    r_min: float
+    r_max: float
 
-    profiles: Profiles
-    r_min: float = 3.0
-    r_max: float = 150.0
-    iterations: int = 3
-    tables: LsqTables = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.tables = build_tables(self.profiles, self.r_min, self.r_max)
-
-    def _lookup(self, r: np.ndarray) -> list[np.ndarray]:
-        """[C_0, C_1, C_2, dC_0, dC_1, dC_2] at ``r`` (nearest entry of the fine range table)."""
+    def lookup(self, r: np.ndarray, k: int = 6) -> list[np.ndarray]:
+        """[C_0, C_1, C_2, dC_0, dC_1, dC_2][:k] at ``r`` (nearest entry of the 2 mm range table)."""
         t = self.tables
         idx = ((r - np.float32(t.r_min)) * np.float32(1.0 / t.step_m) + np.float32(0.5)).astype(np.int32)
         np.clip(idx, 0, t.cols[0].shape[0] - 1, out=idx)
-        return [np.take(t.cols[k], idx) for k in range(6)]
+        return [np.take(t.cols[j], idx) for j in range(k)]
 
-    def initial_range(self, z0: np.ndarray, z1: np.ndarray, z2: np.ndarray) -> np.ndarray:
-        """Start range from the 2-D table over the slices normalised by their sum."""
-        t = self.tables
+    @staticmethod
+    def _uv(z0: np.ndarray, z1: np.ndarray, z2: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) in table units: z0 / S and z1 / S mapped to [0, n] over the table domain."""
         s = z0 + z1 + z2
         s[np.abs(s) < 1e-6] = 1e-6
-        inv = np.float32(t.lut_scale) / s
-        off = np.float32(-t.lut_lo * t.lut_scale)
-        n = t.lut.shape[0]
-        iu = np.clip(z0 * inv + off, 0, n - 1).astype(np.int32)
-        iv = np.clip(z1 * inv + off, 0, n - 1).astype(np.int32)
-        return np.take(t.lut.reshape(-1), iu * n + iv)
+        inv = np.float32(n / (UV_HI - UV_LO)) / s
+        off = np.float32(-UV_LO * n / (UV_HI - UV_LO))
+        return z0 * inv + off, z1 * inv + off
 
-    def fit_points(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(range, alpha, residual norm^2) for ``z`` (3, N) float32 signals above dark and ambient."""
-        z0, z1, z2 = (np.ascontiguousarray(z[k], dtype=np.float32) for k in range(3))
-        r = self.initial_range(z0, z1, z2)
+    def coarse_start(self, z0: np.ndarray, z1: np.ndarray, z2: np.ndarray) -> np.ndarray:
+        n = self.tables.coarse.shape[0]
+        fu, fv = self._uv(z0, z1, z2, n)
+        iu = np.clip(fu, 0, n - 1).astype(np.int32)
+        iv = np.clip(fv, 0, n - 1).astype(np.int32)
+        return np.take(self.tables.coarse.reshape(-1), iu * n + iv)
+
+    def fine_start(self, z0: np.ndarray, z1: np.ndarray, z2: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation of the fine table of optimal ranges."""
+        n = self.tables.fine.shape[0] - 1
+        fu, fv = self._uv(z0, z1, z2, n)
+        np.clip(fu, 0, n - 1e-3, out=fu)
+        np.clip(fv, 0, n - 1e-3, out=fv)
+        iu = fu.astype(np.int32)
+        iv = fv.astype(np.int32)
+        fu -= iu
+        fv -= iv
+        k = iu * (n + 1) + iv
+        f = self.tables.fine.reshape(-1)
+        top = np.take(f, k)
+        top += fv * (np.take(f, k + 1) - top)
+        k += n + 1
+        bottom = np.take(f, k)
+        bottom += fv * (np.take(f, k + 1) - bottom)
+        top += fu * (bottom - top)
+        return top
+
+    def refine(self, z0: np.ndarray, z1: np.ndarray, z2: np.ndarray, r: np.ndarray,
+               iterations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(range, alpha, residual norm^2) after Gauss-Newton steps from ``r``; z_i (N,) float32."""
         zz = z0 * z0 + z1 * z1 + z2 * z2
-        best_r = best_res = None
-        for it in range(self.iterations + 1):
-            c0, c1, c2, d0, d1, d2 = self._lookup(r)
+        best_r = best_res = best_alpha = None
+        for it in range(iterations + 1):
+            c0, c1, c2, *d = self.lookup(r, 6 if it < iterations else 3)
             cc = c0 * c0 + c1 * c1 + c2 * c2 + np.float32(1e-12)
-            alpha = (z0 * c0 + z1 * c1 + z2 * c2) / cc
-            res = zz - alpha * alpha * cc
+            zc = z0 * c0 + z1 * c1 + z2 * c2
+            alpha = zc / cc
+            res = zz - alpha * zc
             # Keep the best range seen: where the profiles are flat (e.g. only one slice lit) a
             # Gauss-Newton step can wander off and must not make the fit worse than its start.
             if best_r is None:
-                best_r, best_res = r.copy(), res
+                best_r, best_res, best_alpha = r, res, alpha
             else:
                 better = res < best_res
                 best_r = np.where(better, r, best_r)
                 best_res = np.where(better, res, best_res)
-            if it == self.iterations:
+                best_alpha = np.where(better, alpha, best_alpha)
+            if it == iterations:
                 break
-            # e = z - alpha C; Gauss-Newton on r with alpha projected out:
+            d0, d1, d2 = d
+            # Gauss-Newton on r with alpha projected out, e = z - alpha C:
             # dr = (dC . e) / (alpha |dC_perp|^2), |dC_perp|^2 = |dC|^2 - (dC . C)^2 / |C|^2.
-            dce = d0 * (z0 - alpha * c0) + d1 * (z1 - alpha * c1) + d2 * (z2 - alpha * c2)
+            dce = d0 * z0 + d1 * z1 + d2 * z2
             dcc = d0 * c0 + d1 * c1 + d2 * c2
+            dce -= alpha * dcc
             dperp2 = d0 * d0 + d1 * d1 + d2 * d2 - dcc * dcc / cc
             step = dce / (alpha * dperp2 + np.float32(1e-12))
             np.clip(step, -2.0, 2.0, out=step)
             r = np.clip(r + step, self.r_min, self.r_max)
-        r, resid = best_r, best_res
-        c0, c1, c2, *_ = self._lookup(r)
-        alpha = (z0 * c0 + z1 * c1 + z2 * c2) / (c0 * c0 + c1 * c1 + c2 * c2 + np.float32(1e-12))
-        return r, alpha, resid
+        return best_r, best_alpha, best_res
+
+
+@dataclass
+class LeastSquares:
+    """Fast per-pixel fit for one set of profiles (build once: the tables take about a second)."""
+
+    profiles: Profiles
+    r_min: float = 3.0
+    r_max: float = 150.0
+    iterations: int = 1
+    tables: LsqTables = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.tables = build_tables(self.profiles, self.r_min, self.r_max)
+        self._solver = _Solver(self.tables, self.r_min, self.r_max)
+
+    def initial_range(self, z0: np.ndarray, z1: np.ndarray, z2: np.ndarray) -> np.ndarray:
+        return self._solver.fine_start(z0, z1, z2)
+
+    def fit_points(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(range, alpha, residual norm^2) for ``z`` (3, N) float32 signals above dark and ambient."""
+        z = np.asarray(z, dtype=np.float32)
+        z0, z1, z2 = (np.ascontiguousarray(z[k]) for k in range(3))
+        return self._fit_rows(z0, z1, z2)
+
+    def _fit_rows(self, z0: np.ndarray, z1: np.ndarray,
+                  z2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r = self._solver.fine_start(z0, z1, z2)
+        return self._solver.refine(z0, z1, z2, r, self.iterations)
 
     def fit(self, slices: np.ndarray, dark: np.ndarray, ambient: np.ndarray | None = None,
             ambient_dark: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -133,10 +197,18 @@ class LeastSquares:
         spread = raw.max(axis=0).astype(np.int32) - raw.min(axis=0)
         valid = spread >= VALID_MIN_SPREAD
         sel = np.flatnonzero(valid)
-        z = raw[:, sel].astype(np.float32) - np.asarray(dark, dtype=np.float32)[:3, None]
+        offset = np.asarray(dark, dtype=np.float32)[:3]
+        amb = None
         if ambient is not None:
-            z -= (ambient.reshape(-1)[sel].astype(np.float32) - np.float32(ambient_dark))[None, :]
-        r, alpha, _ = self.fit_points(z)
+            amb = ambient.reshape(-1)[sel].astype(np.float32) - np.float32(ambient_dark)
+        rows = []
+        for k in range(3):
+            zk = raw[k, sel].astype(np.float32)
+            zk -= offset[k]
+            if amb is not None:
+                zk -= amb
+            rows.append(zk)
+        r, alpha, _ = self._fit_rows(*rows)
         good = alpha > 0
         depth = np.zeros(raw.shape[1], dtype=np.float32)
         depth[sel[good]] = r[good]

@@ -1,0 +1,5 @@
+"""Benchmarks run by ``gatedepth bench``: every module here that defines
+``run(out_dir: Path) -> dict`` is one benchmark, named after the module (``--only NAME``).
+Each prints its figures side by side (with ratios) and returns them; the command writes them to
+``OUT/<name>.json``.
+"""
