@@ -151,7 +151,8 @@ def tsyn_lines(rng: random.Random) -> list[str]:
         query = t_fup_rx + rng.randint(-5_000_000, 900_000_000)
         sec, ovs, ns = cantsyn.split_time(master.global_time(mono))
         vehicle = ((ovs << 32) + sec) * cantsyn.NSEC + ns + (t_fup_rx - t_sync_rx) + (query - t_fup_rx)
-        lines.append(f"tsyn {sync.hex().upper()} {fup.hex().upper()} {t_sync_rx} {t_fup_rx} {query} {vehicle}")
+        lines.append(f"tsyn {sync.hex().upper()} {fup.hex().upper()} {t_sync_rx} {t_fup_rx} {query} "
+                     f"{vehicle}")
         mono += cantsyn.NSEC
     return lines
 
@@ -180,9 +181,12 @@ def rxflow_lines(tmp: Path) -> list[str]:
     return lines
 
 
-def generate() -> str:
+SEED = 20191027
+
+
+def generate(seed: int = SEED) -> str:
     import tempfile
-    rng = random.Random(20191027)
+    rng = random.Random(seed)
     with tempfile.TemporaryDirectory() as d:
         flow = rxflow_lines(Path(d) / "fresh.json")
     parts = [
@@ -198,8 +202,9 @@ def main() -> int:
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--out", type=Path, help="write the vectors here")
     g.add_argument("--check", type=Path, help="compare with this file; exit 1 if it differs")
+    ap.add_argument("--seed", type=int, default=SEED, help="other seeds give fresh vectors (interop tests)")
     args = ap.parse_args()
-    text = generate()
+    text = generate(args.seed)
     if args.out:
         args.out.write_text(text)
         print(f"wrote {args.out} ({text.count(chr(10))} lines)")

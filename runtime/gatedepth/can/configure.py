@@ -58,7 +58,8 @@ class FreshnessStore:
                 raw = json.loads(path.read_text())
                 self.values = {str(k): int(v) for k, v in raw.items()}
             except (ValueError, AttributeError) as exc:
-                raise ValueError(f"freshness state file {path}: not a JSON object of counters: {exc}") from None
+                raise ValueError(f"freshness state file {path}: not a JSON object of counters: {exc}") \
+                    from None
         self.start = start
 
     def next(self, name: str) -> int:
