@@ -90,8 +90,7 @@ def compose_scene(prims: list[Primitive], cam: Camera, origin: tuple[float, floa
     # Effective laser reflectance: Lambertian at the incidence angle, retro-reflectors return
     # much more, shaped by the flood beam, and nothing where the illuminator cannot see the point.
     refl = albedo_tex * (sh.cosine + sh.retro * np.float32(j.retro_scale))
-    beam = beam_pattern(sh.x - (origin[0] + offset[0]), sh.y - (origin[1] + offset[1]),
-                        sh.z - (origin[2] + offset[2]))
+    beam = beam_pattern(cam)
     refl = np.where(lit, refl * beam, np.float32(0.0)).astype(np.float32)
     amb_level = np.float32(ambient_dn * j.ambient_scale)
     # Sky: brighter towards the horizon. Surfaces: diffuse sky light, x2 for the hemisphere.
@@ -100,8 +99,9 @@ def compose_scene(prims: list[Primitive], cam: Camera, origin: tuple[float, floa
     ambient = np.where(sky, sky_dn, amb_level * 2.0 * albedo_tex * sh.sky_view)
     if night:
         ambient = ambient + sh.emission * np.float32(j.ambient_scale)
-        lit_windows = (sh.material == Material.WINDOW) & (_cell_hash(sh.x + sh.z, sh.y) < 0.15)
-        ambient = np.where(lit_windows, ambient + np.float32(120.0), ambient)
+        win = np.flatnonzero(sh.material == Material.WINDOW)
+        lit_win = win[_cell_hash(sh.x.ravel()[win] + sh.z.ravel()[win], sh.y.ravel()[win]) < 0.15]
+        ambient.ravel()[lit_win] += np.float32(120.0)
     att = None
     if fog > 0:
         att = fog_attenuation(depth * cam.ray_norm, fog)

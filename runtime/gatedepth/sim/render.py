@@ -39,11 +39,16 @@ def fast_exposures(depth: np.ndarray, albedo: np.ndarray, ambient: np.ndarray, p
     variance (gain * mean): at 0.058 DN per electron 1 DN is ~17 electrons, where the two are
     indistinguishable after 10-bit quantisation, and it is ~4x faster than numpy's Poisson."""
     mean = expected_exposures(depth, albedo, ambient, profiles, sensor, attenuation, backscatter)
-    mean = np.clip(mean, 0.0, None).astype(np.float32)
-    sd = np.sqrt(mean * np.float32(sensor.gain) + np.float32(sensor.read_noise_dn ** 2))
-    value = mean + sd * rng.standard_normal(mean.shape, dtype=np.float32)
-    value += sensor.dark().astype(np.float32)[:, None, None]
-    return np.clip(np.rint(value), 0, sensor.full_scale).astype(np.uint16)
+    mean = np.maximum(mean.astype(np.float32), np.float32(0.0))
+    sd = mean * np.float32(sensor.gain)
+    sd += np.float32(sensor.read_noise_dn ** 2)
+    np.sqrt(sd, out=sd)
+    noise = rng.standard_normal(mean.shape, dtype=np.float32)
+    noise *= sd
+    noise += mean
+    noise += (sensor.dark().astype(np.float32) + np.float32(0.5))[:, None, None]  # + 0.5: round
+    np.clip(noise, 0.0, sensor.full_scale + 0.49, out=noise)
+    return noise.astype(np.uint16)
 
 
 def render_frame_set(scene: Scene, gates: GateConfig, rng: np.random.Generator | None,

@@ -19,16 +19,17 @@ BEAM_DOWN_DEG = (-8.5, -6.5)  # elevation where the beam falls from 0 to full po
 BEAM_HALF_WIDTH_DEG = 20.0  # horizontal half width at which the power has dropped to ~0.6
 
 
-def beam_pattern(rx: np.ndarray, ry: np.ndarray, rz: np.ndarray) -> np.ndarray:
-    """Relative irradiance of the flood illuminator towards directions (rx, ry, rz) from it."""
-    rz = np.maximum(rz, 1e-3)
-    el = np.degrees(np.arctan(ry / np.hypot(rx, rz)))
+def beam_pattern(cam: Camera) -> np.ndarray:
+    """(H, W) relative irradiance of the flood illuminator along each pixel's ray.
+
+    Expressed in the camera's ray angles (separable: row x column), which is how the cut-off
+    was measured on the real frame; the illuminator's few-decimetre offset is neglected here."""
+    el = np.degrees(np.arctan(cam.ray_y))
     lo, hi = BEAM_DOWN_DEG
     v = np.clip((el - lo) / (hi - lo), 0.0, 1.0)
     v = v * v * (3.0 - 2.0 * v)
-    az = rx / rz
-    hz = np.exp(-0.5 * (az / np.tan(np.radians(BEAM_HALF_WIDTH_DEG))) ** 2)
-    return (v * hz).astype(np.float32)
+    hz = np.exp(-0.5 * (cam.ray_x / np.tan(np.radians(BEAM_HALF_WIDTH_DEG))) ** 2)
+    return (v[:, None] * hz[None, :]).astype(np.float32)
 
 
 def illuminated(prims: list[Primitive], cam: Camera, origin: tuple[float, float, float],
