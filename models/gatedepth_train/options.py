@@ -26,6 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--crop_w", type=int, default=512, help="training crop width")
     g.add_argument("--p_drop_ambient", type=float, default=0.3,
                    help="probability of ignoring the ambient exposure (subtract the dark level only)")
+    g.add_argument("--no_cache", action="store_true",
+                   help="decode frames from disk every time (default: keep decoded frames in memory)")
     g.add_argument("--gain_jitter", type=float, default=0.15, help="relative signal gain jitter (uniform +-)")
     g = p.add_argument_group("network")
     g.add_argument("--arch", choices=["paper", "realtime"], default="paper",

@@ -41,7 +41,7 @@ def read_ids(root: Path, split: str | None) -> list[str]:
 class GatedDataset(TorchDataset):
     def __init__(self, root: Path, split: str | None, target: str, dark_levels: tuple[float, ...],
                  crop: tuple[int, int] | None = None, augment: bool = False, seed: int = 0,
-                 p_drop_ambient: float = 0.3, gain_jitter: float = 0.15) -> None:
+                 p_drop_ambient: float = 0.3, gain_jitter: float = 0.15, cache_frames: bool = False) -> None:
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         self.root = Path(root)
@@ -54,6 +54,10 @@ class GatedDataset(TorchDataset):
         self.p_drop_ambient = p_drop_ambient
         self.gain_jitter = gain_jitter
         self.rng = np.random.default_rng(seed)
+        # Decoded frames kept in memory (uint16 slices, float16 depth: ~9 MB per 1280x720 frame):
+        # decoding four PNGs and an npz costs more than a training step of the real-time net.
+        self.cache_frames = cache_frames
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray | None, np.ndarray | None]] = {}
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -70,7 +74,15 @@ class GatedDataset(TorchDataset):
         return slices, ambient, depth
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
-        slices, ambient, depth = self.load_raw(index)
+        if index in self._cache:
+            slices, ambient, depth = self._cache[index]
+        else:
+            slices, ambient, depth = self.load_raw(index)
+            if self.cache_frames:
+                small = depth.astype(np.float16) if depth is not None else None
+                self._cache[index] = (slices, ambient, small)
+        if depth is not None:
+            depth = depth.astype(np.float32)
         h, w = slices.shape[1:]
         if self.crop is not None:
             ch, cw = min(self.crop[0], h), min(self.crop[1], w)
