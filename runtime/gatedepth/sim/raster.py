@@ -14,6 +14,7 @@ import numpy as np
 
 from gatedepth.sim.camera import Camera
 from gatedepth.sim.scene import Box, Cylinder, Disc, Ground, Primitive, Sphere
+from gatedepth.sim.texture import lookup, porosity_threshold
 
 NEAR_M = 0.5
 
@@ -131,6 +132,11 @@ class _Caster:
         ok = disc >= 0.0
         t = (-b - np.sqrt(np.where(ok, disc, 0.0))) / (2.0 * a)
         hit = ok & (t > NEAR_M) & (t < self.depth[r0:r1, c0:c1]) & (t < self.far)
+        if p.porosity > 0:
+            x = self.origin[0] + t * dx
+            y = self.origin[1] + t * dy
+            z = self.origin[2] + t
+            hit &= lookup(x + z, y, 0.03, p.surface.seed & 0xFFFF) > porosity_threshold(p.porosity)
         self._commit(win, t, hit, k, AXIS_CURVED)
 
     def disc(self, k: int, p: Disc, win: tuple[int, int, int, int]) -> None:

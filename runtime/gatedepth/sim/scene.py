@@ -67,9 +67,12 @@ class Cylinder:
 
 @dataclass(frozen=True)
 class Sphere:
+    """A ball; ``porosity`` > 0 punches world-fixed holes in it (a tree crown: foliage, branches)."""
+
     center: tuple[float, float, float]
     radius: float
     surface: Surface
+    porosity: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,7 @@ import numpy as np
 from gatedepth.sim.camera import Camera
 from gatedepth.sim.raster import AXIS_CURVED, AXIS_X, AXIS_Y, Hits
 from gatedepth.sim.scene import Cylinder, Material, Primitive, Sphere
-
-_TILE = 256
-# One fixed random tile: procedural texture is a lookup, cheaper than hashing every pixel.
-_NOISE = np.random.default_rng(12345).random((_TILE, _TILE)).astype(np.float32) * 2.0 - 1.0
+from gatedepth.sim.texture import lookup as _tex
 
 
 @dataclass
@@ -27,12 +24,6 @@ class Shading:
     x: np.ndarray  # (H, W) float32 world coordinates of the hit points
     y: np.ndarray
     z: np.ndarray
-
-
-def _tex(a: np.ndarray, b: np.ndarray, cell: float, seed: np.ndarray) -> np.ndarray:
-    ia = (np.floor(a * np.float32(1.0 / cell)).astype(np.int32) + seed) & (_TILE - 1)
-    ib = (np.floor(b * np.float32(1.0 / cell)).astype(np.int32) + (seed >> 8)) & (_TILE - 1)
-    return _NOISE[ib, ia]
 
 
 def _props(prims: list[Primitive]) -> dict[str, np.ndarray]:
@@ -87,7 +78,7 @@ def shade(hits: Hits, prims: list[Primitive], cam: Camera, origin: tuple[float, 
     curved = np.flatnonzero(axis == AXIS_CURVED)
     a[curved] += z[curved]
     b = np.where(axis == AXIS_Y, z, y)
-    var = 0.65 * _tex(a, b, 0.15, seed) + 0.35 * _tex(a, b, 1.7, seed + 77)
+    var = 0.6 * _tex(a, b, 0.04, seed) + 0.4 * _tex(a, b, 0.5, seed + 77)
     alb *= 1.0 + pr["tex"][idx] * var
     retro = pr["retro"][idx]
     emit = pr["emit"][idx]

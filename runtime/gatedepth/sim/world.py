@@ -101,7 +101,7 @@ def tree(x: float, z: float, rng: np.random.Generator) -> list[Primitive]:
     bark = _surf(Material.VEGETATION, rng.uniform(0.15, 0.3), rng, texture=0.25)
     leaves = _surf(Material.VEGETATION, rng.uniform(0.3, 0.6), rng, texture=0.5)
     return [Cylinder(x, z, float(rng.uniform(0.1, 0.2)), 0.0, trunk_h + crown, bark),
-            Sphere((x, trunk_h + crown * 0.9, z), crown, leaves)]
+            Sphere((x, trunk_h + crown * 0.9, z), crown, leaves, porosity=float(rng.uniform(0.2, 0.6)))]
 
 
 def pole(x: float, z: float, side: int, rng: np.random.Generator, night: bool, sign: bool) -> list[Primitive]:

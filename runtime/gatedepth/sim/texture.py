@@ -1,0 +1,33 @@
+"""Procedural texture: a fixed, periodic, smooth random tile looked up at world coordinates."""
+
+from __future__ import annotations
+
+import numpy as np
+
+TILE = 256
+
+
+def _smooth_tile(seed: int, sigma_cells: float) -> np.ndarray:
+    """Periodic random tile blurred over a few cells, amplitude ~0.4 rms within [-1, 1]: a nearest
+    lookup at a fine cell size then looks like smooth noise at sigma x cell (no blocky texels)."""
+    white = np.random.default_rng(seed).standard_normal((TILE, TILE))
+    f = np.fft.fftfreq(TILE)
+    g = np.exp(-2.0 * (np.pi * sigma_cells) ** 2 * (f[:, None] ** 2 + f[None, :] ** 2))
+    t = np.real(np.fft.ifft2(np.fft.fft2(white) * g))
+    return np.clip(t / (2.5 * t.std()), -1.0, 1.0).astype(np.float32)
+
+
+# One fixed tile: a lookup is cheaper than hashing every pixel.
+NOISE = _smooth_tile(12345, 2.5)
+
+
+def lookup(a: np.ndarray, b: np.ndarray, cell: float, seed: np.ndarray | int) -> np.ndarray:
+    """Noise in [-1, 1] at surface coordinates (a, b) metres, cells of ``cell`` metres."""
+    ia = (np.floor(a * np.float32(1.0 / cell)).astype(np.int32) + seed) & (TILE - 1)
+    ib = (np.floor(b * np.float32(1.0 / cell)).astype(np.int32) + (np.asarray(seed) >> 8)) & (TILE - 1)
+    return NOISE[ib, ia]
+
+
+def porosity_threshold(porosity: float) -> float:
+    """Noise level below which a porous surface (foliage) lets the ray through (~normal, 0.4 rms)."""
+    return 1.04 * (porosity - 0.5)
