@@ -91,10 +91,97 @@ def build(shared_data: Path) -> dict:
 
 
 def main(argv: list[str]) -> int:
+    """``SHARED_DATA OUT.json [PICTURE.png]``: rebuild the calibration (and draw it)."""
     cal = build(Path(argv[0]))
     Path(argv[1]).write_text(json.dumps(cal, indent=2) + "\n")
     print(json.dumps({k: v for k, v in cal.items() if k != "chebyshev"}, indent=2))
+    if len(argv) > 2:
+        from gatedepth.visualize import write_png
+
+        write_png(Path(argv[2]), calibration_picture(Path(argv[0])))
     return 0
+
+
+
+Curve = tuple[np.ndarray, np.ndarray, tuple[int, int, int], int]  # x, y, BGR, style 0 line 1 dashed 2 dots
+
+
+def _plot_panel(curves: list[Curve], x_range: tuple[float, float],
+                y_range: tuple[float, float], size: tuple[int, int], title: str, x_label: str) -> np.ndarray:
+    import cv2
+
+    w, h = size
+    img = np.full((h, w, 3), 255, np.uint8)
+    ml, mr, mt, mb = 60, 15, 30, 40
+
+    def px(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        u = ml + (x - x_range[0]) / (x_range[1] - x_range[0]) * (w - ml - mr)
+        v = h - mb - (y - y_range[0]) / (y_range[1] - y_range[0]) * (h - mt - mb)
+        return np.stack([u, np.clip(v, mt - 5, h - mb + 5)], -1).astype(np.int32)
+    for gx in np.linspace(*x_range, 7):
+        u = int(px(np.array([gx]), np.array([y_range[0]]))[0, 0])
+        cv2.line(img, (u, mt), (u, h - mb), (225, 225, 225), 1)
+        cv2.putText(img, f"{gx:.0f}", (u - 12, h - mb + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    for gy in np.linspace(*y_range, 5):
+        v = int(px(np.array([x_range[0]]), np.array([gy]))[0, 1])
+        cv2.line(img, (ml, v), (w - mr, v), (225, 225, 225), 1)
+        cv2.putText(img, f"{gy:.0f}", (5, v + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    for x, y, colour, style in curves:
+        pts = px(x, y)
+        if style == 0:
+            cv2.polylines(img, [pts], False, colour, 2, cv2.LINE_AA)
+        elif style == 1:
+            for a, b in zip(pts[:-1:6], pts[3::6], strict=False):
+                cv2.line(img, tuple(int(t) for t in a), tuple(int(t) for t in b), colour, 1, cv2.LINE_AA)
+        else:
+            for p in pts:
+                cv2.circle(img, (int(p[0]), int(p[1])), 3, colour, -1, cv2.LINE_AA)
+    cv2.putText(img, title, (ml, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, x_label, (w // 2 - 40, h - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def calibration_picture(shared_data: Path) -> np.ndarray:
+    """Left: calibrated series (thin), shipped profiles with continuation (thick), analytic fit (dashed).
+    Right: block variance vs signal of the real frame with the fitted Poisson-Gaussian line."""
+    import cv2
+
+    from gatedepth.noise import QUANT_VAR, block_statistics, quartile_bias
+    from gatedepth.profiles import load_default_profiles
+
+    p = load_default_profiles()
+    r = np.linspace(0, 150, 1500)
+    colours = [(200, 60, 0), (0, 150, 0), (0, 0, 220)]
+    curves = []
+    for i in range(3):
+        pale = tuple(int(c * 0.5 + 127) for c in colours[i])
+        curves.append((r[r < 105], p.series(r[r < 105])[:, i], pale, 1))
+        curves.append((r, p(r)[:, i], colours[i], 0))
+        curves.append((r, p.tail(r)[:, i], colours[i], 1))
+    left = _plot_panel(curves, (0, 150), (0, 2700), (640, 420),
+                       "C_i(r) [DN/albedo]: slice 0 blue, 1 green, 2 red; dashed = analytic fit", "range [m]")
+    frame = shared_data / "real" / "gated2gated_example"
+    from gatedepth.profiles import CALIBRATION_PATH
+
+    cal = json.loads(CALIBRATION_PATH.read_text())
+    gain, read = cal["sensor"]["gain_dn_per_electron"], cal["sensor"]["read_noise_dn"]
+    pts_x, pts_y = [], []
+    for i, dark in enumerate(cal["dark_levels"]):
+        img = cv2.imread(str(sorted((frame / f"gated{i}_10bit").glob("*.png"))[0]), cv2.IMREAD_UNCHANGED)
+        m, v = block_statistics(img)
+        pts_x.append(m - dark)
+        pts_y.append(v)
+    s, v = np.concatenate(pts_x), np.concatenate(pts_y)
+    bins = np.percentile(s[(s > 0) & (s < 200)], np.linspace(0, 100, 25))
+    bx = [s[(s >= a) & (s < b)].mean() for a, b in zip(bins[:-1], bins[1:], strict=True)]
+    by = [np.percentile(v[(s >= a) & (s < b)], 25) for a, b in zip(bins[:-1], bins[1:], strict=True)]
+    xs = np.linspace(0, 200, 50)
+    model = gain * xs + read**2 + QUANT_VAR
+    right = _plot_panel([(np.array(bx), np.array(by) / quartile_bias(), (0, 0, 0), 2),
+                         (xs, model, (0, 0, 220), 0)], (0, 200), (0, 16), (480, 420),
+                        f"real frame 8x8-block variance: gain {gain:.3f} DN/e-, read {read:.2f} DN",
+                        "signal above dark [DN]")
+    return np.concatenate([left, right], axis=1)
 
 
 if __name__ == "__main__":

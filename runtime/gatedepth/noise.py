@@ -36,6 +36,13 @@ def block_statistics(image: np.ndarray, block: int = BLOCK) -> tuple[np.ndarray,
     return means, variances
 
 
+def quartile_bias() -> float:
+    """Lower quartile / true variance of the block statistic, measured on simulated white noise."""
+    rng = np.random.default_rng(0)
+    _, vn = block_statistics(np.round(rng.normal(500.0, 4.0, (400, 400))))
+    return float(np.percentile(vn, 25) / (16.0 + QUANT_VAR))
+
+
 def estimate_poisson_gaussian(images: list[np.ndarray], dark_levels: list[float],
                               bins: int = 24) -> dict[str, float]:
     """Fit var = gain * (mean - dark) + read^2 + 1/12 over blocks of all ``images``.
@@ -51,10 +58,7 @@ def estimate_poisson_gaussian(images: list[np.ndarray], dark_levels: list[float]
     s, v = np.concatenate(sig), np.concatenate(var)
     keep = (s > 0) & (s < 200)  # above ~200 DN smooth blocks are too rare: texture dominates
     s, v = s[keep], v[keep]
-    # Lower-quartile bias of the estimator, calibrated on simulated white noise.
-    rng = np.random.default_rng(0)
-    _, vn = block_statistics(np.round(rng.normal(500.0, 4.0, (400, 400))))
-    q_bias = np.percentile(vn, 25) / (16.0 + QUANT_VAR)
+    q_bias = quartile_bias()
     edges = np.unique(np.percentile(s, np.linspace(0, 100, bins + 1)))
     xs, ys, ws = [], [], []
     for lo, hi in zip(edges[:-1], edges[1:], strict=True):

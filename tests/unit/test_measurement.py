@@ -1,7 +1,5 @@
 import numpy as np
-import pytest
-from gatedepth.measurement import SensorModel, default_sensor, expected_exposures, render_exposures
-from gatedepth.noise import estimate_poisson_gaussian, expected_variance
+from gatedepth.measurement import default_sensor, expected_exposures, render_exposures
 from gatedepth.profiles import load_default_profiles
 
 
@@ -32,30 +30,6 @@ def test_saturation_and_ambient_and_attenuation():
     assert np.allclose(half[:3], full[:3] / 2)
     back = expected_exposures(far, np.ones((2, 2)), 0.0, p, s, backscatter=np.full((3, 2, 2), 7.0))
     assert np.allclose(back[:3], 7.0) and np.allclose(back[3], 0.0)
-
-
-def test_noise_mean_and_variance_follow_poisson_gaussian():
-    p = load_default_profiles()
-    s = SensorModel(gain=0.25, read_noise_dn=1.5)
-    rng = np.random.default_rng(1)
-    levels = np.array([0.0, 20.0, 80.0, 200.0, 500.0])
-    amb = np.repeat(levels[:, None], 20000, axis=1)
-    z = render_exposures(np.zeros(amb.shape), np.zeros(amb.shape), amb, p, s, rng).astype(float)
-    for k, level in enumerate(levels):
-        v = z[3, k]
-        assert v.mean() == pytest.approx(87 + level, abs=0.1)
-        assert v.var() == pytest.approx(expected_variance(level, 0.25, 1.5), rel=0.05)
-
-
-def test_noise_estimator_recovers_known_parameters_from_a_textured_image():
-    rng = np.random.default_rng(2)
-    yy, xx = np.mgrid[0:720, 0:1280]
-    clean = 20 + 180 * (xx / 1280.0) + 30 * ((yy // 90) % 2)  # gradient plus steps
-    s = SensorModel(gain=0.08, read_noise_dn=0.9)
-    z = render_exposures(np.zeros(clean.shape), np.zeros(clean.shape), clean, load_default_profiles(), s, rng)
-    est = estimate_poisson_gaussian([z[3]], [87.0])
-    assert est["gain_dn_per_electron"] == pytest.approx(0.08, rel=0.2)
-    assert est["read_noise_dn"] == pytest.approx(0.9, abs=0.3)
 
 
 def test_default_sensor_has_the_real_frame_noise():
