@@ -190,7 +190,10 @@ def select_ids(ds: Dataset, splits: list[str] | None, ids: list[str] | None) -> 
     if ids:
         return [("all", list(ids))]
     if not splits:
-        splits = [n for n in ("test_day", "test_night") if (ds.root / SPLITS_DIR / f"{n}.txt").is_file()]
+        splits = [n for n in ("test_day", "test_night")
+                  if (ds.root / SPLITS_DIR / f"{n}.txt").is_file()
+                  and (ds.root / SPLITS_DIR / f"{n}.txt").read_text().strip()]
         if not splits:
-            raise DatasetError(f"{ds.root / SPLITS_DIR}: no test_day/test_night split; give --split or --ids")
+            raise DatasetError(f"{ds.root / SPLITS_DIR}: no non-empty test_day/test_night split; "
+                               "give --split or --ids")
     return [(split_label(s), ds.read_split(s)) for s in splits]

@@ -78,3 +78,22 @@ def test_model_method_without_a_model_is_a_clear_error(tmp_path, capsys):
                "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert rc != 0 and ("missing." in err or "model_runtime" in err)  # names the model (or its card)
+
+
+def test_infer_uses_the_gate_settings_recorded_with_a_simulated_dataset(tmp_path):
+    import json
+
+    from gatedepth.dataset import DatasetWriter
+    from gatedepth.gates import GateConfig, default_gates
+    from gatedepth.measurement import default_sensor, render_exposures
+    from gatedepth.profiles import profiles_for
+
+    moved = GateConfig.from_ring_fields([[f[0] + 40, *f[1:]] for f in default_gates().as_ring_fields()], 3)
+    depth = np.repeat(np.linspace(15, 50, 64)[None], 8, 0)
+    ex = render_exposures(depth, np.full(depth.shape, 0.3), 0.0, profiles_for(moved), default_sensor(), None)
+    DatasetWriter(tmp_path / "ds").write_sample("f", ex, depth.astype(np.float32), None)
+    (tmp_path / "ds" / "simulation.json").write_text(json.dumps({"gates": moved.to_dict()}))
+    assert main(["infer", str(tmp_path / "ds"), "--ids", "f", "--out", str(tmp_path / "o"), "--no-png"]) == 0
+    with np.load(tmp_path / "o" / "f.npz") as z:
+        est = z["arr_0"]
+    assert np.median(np.abs(est - depth)) < 0.1

@@ -100,3 +100,14 @@ def test_unknown_decoder_is_a_clear_error():
 
     with pytest.raises(DecoderUnavailable, match="unknown decoder 'nope'"):
         get_decoder("nope")
+
+
+def test_bench_discovers_the_lsq_benchmark(capsys):
+    from gatedepth.cli import main
+    from gatedepth.commands.bench import discover
+
+    assert "lsq" in discover()
+    assert main(["bench", "--list"]) == 0
+    assert "lsq" in capsys.readouterr().out.split()
+    assert main(["bench", "--only", "nope"]) != 0
+    assert "unknown benchmark nope" in capsys.readouterr().err

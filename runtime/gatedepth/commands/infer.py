@@ -22,7 +22,9 @@ from gatedepth.decoders import DECODERS, DecoderUnavailable, get_decoder
 from gatedepth.gates import GateConfig, default_gates
 from gatedepth.visualize import colorize_depth, write_png
 
-GATES_FILE = "gates.json"  # optional, in the dataset root: the GateConfig the frames were taken with
+# Optional, in the dataset root: the GateConfig the frames were taken with (``gates`` key or the
+# config itself); ``gatedepth simulate`` records it in simulation.json.
+GATES_FILES = ("gates.json", "simulation.json")
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -35,15 +37,20 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="lsq", help=f"decoder: {', '.join(DECODERS)} (default lsq)")
     parser.add_argument("--model", type=Path, default=None, help="ONNX model for --method model")
     parser.add_argument("--gates", type=Path, default=None,
-                        help=f"gate config JSON (default ROOT/{GATES_FILE}, else the shipped calibration's)")
+                        help="gate config JSON (default: ROOT/gates.json or ROOT/simulation.json, "
+                        "else the shipped calibration's gates)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--no-png", action="store_true", help="skip the colourised pictures")
 
 
 def load_gates(root: Path, explicit: Path | None) -> GateConfig:
-    path = explicit if explicit is not None else root / GATES_FILE
-    if explicit is None and not path.is_file():
-        return default_gates()
+    """The gate settings a dataset was taken with (so that LSQ picks the matching profiles)."""
+    path = explicit
+    if path is None:
+        found = [root / name for name in GATES_FILES if (root / name).is_file()]
+        if not found:
+            return default_gates()
+        path = found[0]
     try:
         d = json.loads(Path(path).read_text())
         return GateConfig.from_dict(d.get("gates", d))
