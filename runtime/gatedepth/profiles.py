@@ -110,12 +110,21 @@ class AnalyticProfiles:
         r = np.linspace(r_min, r_max, 2000)
         return np.stack([chebyshev.chebfit(r, self(r)[:, i], degree) for i in range(NUM_SLICES)], axis=1)
 
+    def as_chebyshev(self, r_min: float = 3.0, r_max: float = 100.0, degree: int = 6,
+                     dark_levels: tuple[float, float, float] = (87.0, 70.0, 87.0)) -> ChebyshevProfiles:
+        """Designed profiles in the calibration's form: the Chebyshev fit inside [r_min, r_max],
+        this analytic model outside (blended over the first and last 5 m of the range)."""
+        return ChebyshevProfiles(coefficients=self.chebyshev_coefficients(r_min, r_max, degree),
+                                 gates=self.gates, tail=self, dark_levels=dark_levels,
+                                 valid_range_m=(r_min, r_max), blend_m=5.0, tail_below=True)
+
 
 @dataclass
 class ChebyshevProfiles:
     """Calibrated Chebyshev profiles, continued physically outside the valid range.
 
-    Below ``valid_range_m[0]`` the series is used as is (it stays smooth and bounded down to 0 m).
+    Below ``valid_range_m[0]`` the series is used as is (the real one stays smooth and bounded down
+    to 0 m) unless ``tail_below``.
     Over the last ``blend_m`` metres of the valid range it is blended (smoothstep) into the fitted
     analytic model ``tail``, which alone answers beyond the valid range.
     """
@@ -126,6 +135,7 @@ class ChebyshevProfiles:
     dark_levels: tuple[float, float, float] = (87.0, 70.0, 87.0)
     valid_range_m: tuple[float, float] = (3.0, 95.0)
     blend_m: float = 10.0
+    tail_below: bool = False  # also hand over to the tail below the valid range (designed profiles)
     calibration_id: str = field(default="")
 
     def __post_init__(self) -> None:
@@ -142,10 +152,12 @@ class ChebyshevProfiles:
 
     def __call__(self, r: np.ndarray) -> np.ndarray:
         r = np.asarray(r, dtype=np.float64)
-        hi = self.valid_range_m[1]
+        lo, hi = self.valid_range_m
         x = np.clip((r - (hi - self.blend_m)) / self.blend_m, 0.0, 1.0)
+        if self.tail_below:
+            x = np.maximum(x, np.clip(((lo + self.blend_m) - r) / self.blend_m, 0.0, 1.0))
         w = (x * x * (3.0 - 2.0 * x))[..., None]  # 0 inside, 1 beyond the valid range
-        inside = self.series(np.minimum(r, hi))
+        inside = self.series(np.clip(r, lo if self.tail_below else 0.0, hi))
         out = (1.0 - w) * inside + w * self.tail(r)
         return np.clip(out, 0.0, None)
 

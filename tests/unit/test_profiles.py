@@ -106,3 +106,16 @@ def test_profiles_for_picks_calibrated_shifted_or_analytic():
     doubled = profiles_for(GateConfig.from_ring_fields(fields, 7))
     r = np.linspace(10, 90, 20)
     assert np.allclose(doubled(r)[:, 1], 2 * other(r)[:, 1])
+
+
+def test_designed_profiles_in_chebyshev_form_follow_the_analytic_model():
+    a = load_default_profiles().tail
+    c = a.as_chebyshev(3, 100)
+    assert isinstance(c, ChebyshevProfiles) and c.gates == a.gates
+    r = np.linspace(0, 300, 30001)
+    v = c(r)
+    assert np.isfinite(v).all() and (v >= 0).all()
+    outside = (r < 3) | (r > 100)
+    assert np.allclose(v[outside], a(r)[outside])
+    # A degree-6 series cannot follow the trapezoid's corners exactly (as in the paper): within 25 %.
+    assert (np.abs(v - a(r)).max(axis=0) / a(r).max(axis=0) < 0.25).all()
