@@ -18,8 +18,9 @@ from gatedepth.sim.world import LANE_X_M, World
 CAMERA_HEIGHT_M = 1.6
 FAR_M = 200.0
 # Ambient light in DN per exposure on a white, sky-facing surface at nominal gain.
-NIGHT_AMBIENT_DN = (50.0, 210.0)  # the real 'night' frame (dawn, snow) has ~150 DN of sky
+NIGHT_AMBIENT_DN = (40.0, 190.0)  # the real 'night' frame (dawn, snow) has ~150 DN of sky
 DAY_AMBIENT_DN = (250.0, 650.0)
+AMBIENT_FLOOR = 0.08  # share of the sky level that reaches every surface by inter-reflection
 
 
 class Drive:
@@ -70,7 +71,7 @@ class Drive:
         prims = self.world.primitives(origin[2], t, self.far)
         scene = compose_scene(prims, self.camera, origin, night=self.night, ambient_dn=self.ambient_dn,
                               jitter=self.jitter_at(t), offset=self.offset, shadows=self.shadows,
-                              far=self.far, fog=self.fog, t=t)
+                              far=self.far, fog=self.fog, t=t, snow=self.world.style.snow)
         scene.meta["seed"] = self.seed
         return scene
 
@@ -78,10 +79,10 @@ class Drive:
 def compose_scene(prims: list[Primitive], cam: Camera, origin: tuple[float, float, float], *,
                   night: bool = True, ambient_dn: float = 100.0, jitter: Jitter = NOMINAL,
                   offset: tuple[float, float, float] = DEFAULT_OFFSET_M, shadows: bool = True,
-                  far: float = FAR_M, fog: float = 0.0, t: float = 0.0) -> Scene:
+                  far: float = FAR_M, fog: float = 0.0, t: float = 0.0, snow: float = 0.0) -> Scene:
     """Ray cast and shade ``prims`` seen from ``origin``: depth, laser reflectance, ambient."""
     hits = cast(prims, cam, origin, far)
-    sh = shade(hits, prims, cam, origin)
+    sh = shade(hits, prims, cam, origin, snow=snow)
     sky = hits.index < 0
     depth = np.where(sky, 0.0, hits.depth).astype(np.float32)
     lit = illuminated(prims, cam, origin, offset, hits.index, sh.x, sh.y, sh.z, far) if shadows else ~sky
@@ -96,7 +97,8 @@ def compose_scene(prims: list[Primitive], cam: Camera, origin: tuple[float, floa
     # Sky: brighter towards the horizon. Surfaces: diffuse sky light, x2 for the hemisphere.
     elev = np.maximum(cam.ray_y, 0.0).astype(np.float32)[:, None]
     sky_dn = amb_level * (0.75 + 0.5 * np.exp(-elev / 0.08))
-    ambient = np.where(sky, sky_dn, amb_level * 2.0 * albedo_tex * sh.sky_view)
+    # Plus a floor of light bounced between surfaces (the real frame has no truly black pixels).
+    ambient = np.where(sky, sky_dn, amb_level * (2.0 * albedo_tex * sh.sky_view + AMBIENT_FLOOR))
     if night:
         ambient = ambient + sh.emission * np.float32(j.ambient_scale)
         win = np.flatnonzero(sh.material == Material.WINDOW)

@@ -11,6 +11,7 @@ from gatedepth.sim.camera import Camera
 from gatedepth.sim.raster import AXIS_CURVED, AXIS_X, AXIS_Y, Hits
 from gatedepth.sim.scene import Cylinder, Material, Primitive, Sphere
 from gatedepth.sim.texture import lookup as _tex
+from gatedepth.sim.texture import lookup_smooth, porosity_threshold
 
 
 @dataclass
@@ -57,7 +58,9 @@ def _props(prims: list[Primitive]) -> dict[str, np.ndarray]:
     return out
 
 
-def shade(hits: Hits, prims: list[Primitive], cam: Camera, origin: tuple[float, float, float]) -> Shading:
+def shade(hits: Hits, prims: list[Primitive], cam: Camera, origin: tuple[float, float, float],
+          snow: float = 0.0) -> Shading:
+    """``snow``: share of the ground (road, sidewalk, lawn) covered by snow patches (NIR albedo ~0.75)."""
     n = len(prims)
     shape = hits.depth.shape
     sky = hits.index < 0
@@ -83,6 +86,14 @@ def shade(hits: Hits, prims: list[Primitive], cam: Camera, origin: tuple[float, 
     retro = pr["retro"][idx]
     emit = pr["emit"][idx]
 
+    if snow > 0:
+        ground = np.flatnonzero(np.isin(mat, (Material.ROAD, Material.SIDEWALK, Material.GROUND)))
+        gx, gz = x[ground], z[ground]
+        # Patches (~1 m) stretched along the driving direction (tracks stay dark), smooth edges.
+        n = lookup_smooth(gx, gz * 0.3, 0.4, 901) + 0.3 * _tex(gx, gz, 0.04, 902)
+        covered = ground[n > porosity_threshold(1.0 - snow)]
+        alb[covered] = 0.75 * (1.0 + 0.1 * var[covered])
+
     # Road markings: dashed centre line, dashed lane/parking boundary, solid edge lines.
     road = np.flatnonzero(mat == Material.ROAD)
     rx, rz = np.abs(x[road]), z[road]
@@ -91,8 +102,8 @@ def shade(hits: Hits, prims: list[Primitive], cam: Camera, origin: tuple[float, 
              | ((rx > 5.75) & (rx < 5.9)))
     road = road[paint]
     mat[road] = Material.MARKING
-    alb[road] = 0.55
-    retro[road] = 0.6  # glass beads
+    alb[road] = 0.45
+    retro[road] = 0.3  # glass beads
 
     # Facade windows on a per-building grid.
     bld = np.flatnonzero(mat == Material.BUILDING)

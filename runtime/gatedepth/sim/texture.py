@@ -31,3 +31,21 @@ def lookup(a: np.ndarray, b: np.ndarray, cell: float, seed: np.ndarray | int) ->
 def porosity_threshold(porosity: float) -> float:
     """Noise level below which a porous surface (foliage) lets the ray through (~normal, 0.4 rms)."""
     return 1.04 * (porosity - 0.5)
+
+
+def lookup_smooth(a: np.ndarray, b: np.ndarray, cell: float, seed: int) -> np.ndarray:
+    """Bilinearly interpolated :func:`lookup` (for thresholded patterns whose edges must not be
+    staircases at near range)."""
+    fa = a * np.float32(1.0 / cell)
+    fb = b * np.float32(1.0 / cell)
+    ia = np.floor(fa)
+    ib = np.floor(fb)
+    wa = (fa - ia).astype(np.float32)
+    wb = (fb - ib).astype(np.float32)
+    ia = (ia.astype(np.int32) + seed) & (TILE - 1)
+    ib = (ib.astype(np.int32) + (seed >> 8)) & (TILE - 1)
+    ia1 = (ia + 1) & (TILE - 1)
+    ib1 = (ib + 1) & (TILE - 1)
+    top = NOISE[ib, ia] * (1 - wa) + NOISE[ib, ia1] * wa
+    bottom = NOISE[ib1, ia] * (1 - wa) + NOISE[ib1, ia1] * wa
+    return top * (1 - wb) + bottom * wb

@@ -37,6 +37,7 @@ class StreetStyle:
     sign_density: float
     oncoming_per_segment: float
     lead_cars: int
+    snow: float  # share of the ground under snow (winter drives)
 
 
 def street_style(rng: np.random.Generator) -> StreetStyle:
@@ -52,6 +53,7 @@ def street_style(rng: np.random.Generator) -> StreetStyle:
         sign_density=float(rng.uniform(0.3, 1.0)),
         oncoming_per_segment=float(rng.uniform(0.1, 0.6)),
         lead_cars=int(rng.integers(0, 3)),
+        snow=float(rng.uniform(0.2, 0.6)) if rng.random() < 0.3 else 0.0,
     )
 
 
@@ -99,7 +101,7 @@ def tree(x: float, z: float, rng: np.random.Generator) -> list[Primitive]:
     trunk_h = float(rng.uniform(2.2, 3.5))
     crown = float(rng.uniform(1.2, 2.8))
     bark = _surf(Material.VEGETATION, rng.uniform(0.15, 0.3), rng, texture=0.25)
-    leaves = _surf(Material.VEGETATION, rng.uniform(0.3, 0.6), rng, texture=0.5)
+    leaves = _surf(Material.VEGETATION, rng.uniform(0.2, 0.5), rng, texture=0.5)
     return [Cylinder(x, z, float(rng.uniform(0.1, 0.2)), 0.0, trunk_h + crown, bark),
             Sphere((x, trunk_h + crown * 0.9, z), crown, leaves, porosity=float(rng.uniform(0.2, 0.6)))]
 
@@ -151,11 +153,11 @@ def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night
         if gap is not None and z < gap[1] and z + length > gap[0]:  # stop at the cross street
             length = gap[0] - z if z < gap[0] - 5.0 else 0.0
         if length > 0.0 and rng.random() < style.building_density:
-            setback = float(rng.uniform(0.0, 4.0))
+            setback = float(rng.uniform(0.0, 8.0))
             depth = float(rng.uniform(8.0, 20.0)) if gap is None else float(rng.uniform(25.0, 50.0))
             height = float(rng.uniform(6.0, 25.0))
             bx0, bx1 = xs(walk_out + setback, walk_out + setback + depth)
-            wall = _surf(Material.BUILDING, rng.uniform(0.15, 0.6), rng, texture=0.12)
+            wall = _surf(Material.BUILDING, rng.uniform(0.1, 0.45), rng, texture=0.12)
             out.append(Box((bx0, 0.0, z), (bx1, height, z + length), wall))
             if setback > 1.0 and rng.random() < 0.5:
                 hx0, hx1 = xs(walk_out + 0.2, walk_out + 0.2 + min(1.0, setback - 0.3))
@@ -163,17 +165,17 @@ def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night
                                _surf(Material.VEGETATION, rng.uniform(0.3, 0.6), rng, texture=0.5)))
         z = max(z + length + float(rng.uniform(0.0, 10.0)), gap[1] + 0.1 if gap and z < gap[1] else -1e9)
     # Second row: taller blocks behind the first (skyline towards the vanishing point).
-    if rng.random() < 0.7:
+    if rng.random() < 0.9:
         zb = float(rng.uniform(z_lo, z_hi))
         bx0, bx1 = xs(walk_out + float(rng.uniform(22.0, 35.0)), walk_out + float(rng.uniform(45.0, 70.0)))
         top, zlen = float(rng.uniform(15.0, 40.0)), float(rng.uniform(15.0, 40.0))
         out.append(Box((bx0, 0.0, zb), (bx1, top, zb + zlen),
-                       _surf(Material.BUILDING, rng.uniform(0.15, 0.6), rng, texture=0.12)))
+                       _surf(Material.BUILDING, rng.uniform(0.1, 0.45), rng, texture=0.12)))
     # Across the cross street: a facade facing the main road further out.
     if gap is not None:
         bx0, bx1 = xs(walk_out + float(rng.uniform(15.0, 30.0)), walk_out + 60.0)
         out.append(Box((bx0, 0.0, gap[0] - 3.0), (bx1, float(rng.uniform(8.0, 25.0)), gap[1] + 3.0),
-                       _surf(Material.BUILDING, rng.uniform(0.15, 0.6), rng, texture=0.12)))
+                       _surf(Material.BUILDING, rng.uniform(0.1, 0.45), rng, texture=0.12)))
     # Street trees on the sidewalk's outer half.
     for _ in range(rng.poisson(3.0 * style.tree_density)):
         zt = float(rng.uniform(z_lo, z_hi))
@@ -225,15 +227,15 @@ class World:
     def segment(self, s: int) -> tuple[Primitive, ...]:
         rng = self._rng(s, 1)
         gap = None
-        if rng.random() < 0.3:  # a cross street through this segment
+        if rng.random() < 0.4:  # a cross street through this segment
             g0 = s * SEGMENT_M + float(rng.uniform(5.0, 20.0))
             gap = (g0, g0 + float(rng.uniform(10.0, 18.0)))
         prims = _side(s, +1, self.style, rng, self.night, gap)
         prims += _side(s, -1, self.style, rng, self.night, gap)
         # Zebra crossing now and then: painted boxes 3 mm proud of the road.
-        if rng.random() < 0.25:
+        if rng.random() < 0.15:
             zc = s * SEGMENT_M + float(rng.uniform(5.0, 30.0))
-            paint = _surf(Material.MARKING, rng.uniform(0.5, 0.7), rng, retro=0.5, texture=0.1)
+            paint = _surf(Material.MARKING, rng.uniform(0.35, 0.6), rng, retro=0.3, texture=0.1)
             for x in np.arange(-ROAD_HALF_M + 0.5, ROAD_HALF_M - 0.5, 1.0):
                 prims.append(Box((float(x), -0.01, zc), (float(x) + 0.5, 0.003, zc + 4.0), paint))
         return tuple(prims)
