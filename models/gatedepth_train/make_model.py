@@ -19,15 +19,20 @@ from gatedepth import MODELS_DIR, REPO_ROOT
 # Per variant: architecture, width, crop, batch, and the steps of stages 1, 2, 3.
 SCHEDULES: dict[str, dict[str, dict]] = {
     "short": {
-        "paper": {"arch": "paper", "width": 32, "crop": (128, 256), "batch": 4, "steps": (550, 400, 120)},
-        "realtime": {"arch": "realtime", "width": 16, "crop": (128, 256), "batch": 4,
-                     "steps": (1000, 600, 150)},
+        # Wall-clock caps (minutes for stages 1+2, stage 3) keep both models inside ~45 min on 2
+        # shared cores; the steps actually done are in each run's results.json and the model card.
+        # Measured: with ~7 sessions sharing 2 cores, one session gets ~0.3 core, so the short
+        # schedule also narrows D (width 16), uses 96x192 crops and a 4x higher learning rate.
+        "paper": {"arch": "paper", "width": 32, "crop": (96, 192), "batch": 4, "steps": (600, 400, 120),
+                  "minutes": (22.0, 5.0), "lr": 4e-4, "disc_width": 16},
+        "realtime": {"arch": "realtime", "width": 16, "crop": (96, 192), "batch": 4,
+                     "steps": (1200, 800, 200), "minutes": (12.0, 3.0), "lr": 4e-4, "disc_width": 16},
     },
     "full": {
         "paper": {"arch": "paper", "width": 32, "crop": (256, 512), "batch": 8,
-                  "steps": (60000, 40000, 10000)},
+                  "steps": (60000, 40000, 10000), "minutes": (0.0, 0.0), "lr": 1e-4, "disc_width": 64},
         "realtime": {"arch": "realtime", "width": 16, "crop": (256, 512), "batch": 16,
-                     "steps": (60000, 40000, 10000)},
+                     "steps": (60000, 40000, 10000), "minutes": (0.0, 0.0), "lr": 1e-4, "disc_width": 64},
     },
 }
 REAL_EXAMPLE = REPO_ROOT.parent / "shared" / "data" / "real" / "gated2gated_example"
@@ -50,6 +55,9 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
            "--steps2", str(steps[1]), "--steps3", str(steps[2]), "--crop_h", str(variant["crop"][0]),
            "--crop_w", str(variant["crop"][1]), "--batch_size", str(variant["batch"]),
            "--seed", str(opts.seed), "--threads", str(opts.threads), "--real_path", str(opts.real)]
+    minutes = variant["minutes"][0 if stages != "3" else 1]
+    cmd += ["--max_minutes", str(minutes), "--lr", str(variant["lr"]),
+            "--disc_width", str(variant["disc_width"])]
     return cmd + (["--init", str(init)] if init is not None else [])
 
 
@@ -68,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--real", type=Path, default=REAL_EXAMPLE, help="unlabelled real frames for stage 3")
     p.add_argument("--out", type=Path, default=MODELS_DIR, help="where the INT8 models and cards go")
     p.add_argument("--docs", type=Path, default=REPO_ROOT / "runtime" / "docs", help="README pictures")
+    p.add_argument("--eval_frames", type=int, default=8, help="frames per test split to evaluate")
     p.add_argument("--steps", choices=["all", "train", "ship"], default="all",
                    help="train: only simulate+train; ship: only export/quantise/evaluate/cards")
     opts = p.parse_args(argv)

@@ -33,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--arch", choices=["paper", "realtime"], default="paper",
                    help="paper: U-Net 32-64-128-256-512 (at width 32); realtime: our embedded variant")
     g.add_argument("--width", type=int, default=32, help="base channel width (paper: 32; realtime: 16)")
+    g.add_argument("--disc_width", type=int, default=64,
+                   help="PatchGAN base width (paper: 64; the short CPU schedule narrows it: the GAN term has "
+                        "weight 1e-3 but a full-width D costs more than the real-time generator)")
     g = p.add_argument_group("optimisation")
     g.add_argument("--stages", default="1,2", help="comma-separated stages to run, in order (1, 2, 3)")
     g.add_argument("--steps1", type=int, default=20000, help="iterations of stage 1 (dense, G+D)")
@@ -57,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--log_every", type=int, default=20, help="write a metrics line every N steps")
     g.add_argument("--ckpt_every", type=int, default=100, help="checkpoint every N steps")
     g.add_argument("--val_frames", type=int, default=4, help="validation frames scored after each stage")
+    g.add_argument("--max_minutes", type=float, default=0.0,
+                   help="wall-clock cap for this run (0: none), shared by its stages in proportion to their "
+                        "steps; a stage that hits its share ends early and records the steps it did")
     g.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in run_dir")
     g.add_argument("--device", default="auto", help="auto | cpu | cuda")
     return p

@@ -164,7 +164,9 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             if (run / "generator.pt").exists():
                 for prec, path in build(work, data, name, tag, run, dark).items():
                     nets[f"{name}_{tag}_{prec}"] = path
-    results, example = evaluate(data, nets, dark, max_frames=getattr(opts, "eval_frames", 50))
+    # FP32 of the stage-2 paper model is skipped: on ~0.3 of a core each full-width FP32 frame costs ~10 s.
+    eval_nets = {k: v for k, v in nets.items() if k != "paper_stage2_fp32"}
+    results, example = evaluate(data, eval_nets, dark, max_frames=getattr(opts, "eval_frames", 8))
     real = real_frame({k: v for k, v in nets.items() if k.endswith("_int8")}, dark, opts.real, opts.docs)
     (work / "eval.json").write_text(json.dumps({"sim": results, "real": real}, indent=1))
     meta_path = data / "simulation.json"
@@ -180,7 +182,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
         ex = example[split]
         tiles = [("slices (mean)", cv2.cvtColor(gray10(ex["slices"].mean(0)), cv2.COLOR_GRAY2BGR)),
                  ("ground truth", colorize_depth(ex["gt"])), ("least squares", colorize_depth(ex["lsq"]))]
-        tiles += [(k, colorize_depth(ex[k])) for k in nets if k.endswith("_int8")]
+        tiles += [(k, colorize_depth(ex[k])) for k in eval_nets if k.endswith("_int8")]
         write_png(opts.docs / "model_sim_test.png", mosaic(tiles))
 
     for name in variants:
@@ -197,6 +199,11 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
         dst.write_bytes(data_bytes)
         v = schedule[name]
         run_dir = work / "runs" / (name if tag == "stage2" else f"{name}_stage3")
+        done = {}
+        for rd in (work / "runs" / name, work / "runs" / f"{name}_stage3"):
+            if (rd / "results.json").exists():
+                done.update(json.loads((rd / "results.json").read_text()))
+        steps_done = [int(done.get(str(k), {}).get("steps_done", 0)) for k in (1, 2, 3)]
         card = {
             "format": "gatedepth-model-card/1",
             "name": f"gated2depth-{name}-int8",
@@ -225,7 +232,11 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             "training": {
                 "command": "make model  (PYTHONPATH=models python -m gatedepth_train.make_model)",
                 "schedule": opts.schedule, "crop": list(v["crop"]), "batch": v["batch"],
-                "steps_stage1_2_3": list(v["steps"]),
+                "steps_planned_stage1_2_3": list(v["steps"]),
+                "steps_stage1_2_3": steps_done,
+                "minutes_cap_stages12_stage3": list(v["minutes"]),
+                "lr": v["lr"], "disc_width": v["disc_width"],
+                "validation_after_each_stage": done,
                 "full_schedule_steps": list(FULL_STEPS[name]),
                 "config": json.loads((run_dir / "config.json").read_text()),
                 "data": {"simulator": "gatedepth simulate", "frames": opts.sim_frames, "seed": opts.sim_seed,
@@ -258,6 +269,8 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     t = card["training"]
     steps = " / ".join(str(s) for s in t["steps_stage1_2_3"])
     full = " / ".join(str(s) for s in t["full_schedule_steps"])
+    planned = " / ".join(str(s) for s in t["steps_planned_stage1_2_3"])
+    caps = " / ".join(str(s) for s in t["minutes_cap_stages12_stage3"])
     gate_rows = [[s["delay_ns"], s["gate_width_ns"], s["pulse_width_ns"], s["pulse_count"]]
                  for s in card["gates"]["slices"]]
     rows = []
@@ -293,10 +306,13 @@ clipped to [{card['output']['min_depth_m']}, {card['output']['max_depth_m']}].
 {card['quantization']}.
 
 ## Training
-**Short CPU schedule**: this model was trained on 2 shared CPU cores within a ~45 minute budget:
-{steps} iterations of stages 1 / 2 / 3, batch {t['batch']}, {t['crop'][0]}x{t['crop'][1]} crops of
-full-resolution frames, Adam 1e-4. A full schedule (`--schedule full`, GPUs, `--nproc` for DDP) is
-{full} iterations on 256x512 crops; expect clearly better numbers from it.
+**Short CPU schedule — far from converged.** Trained on 2 CPU cores shared with six other jobs (about a
+third of a core each) inside a ~45 minute budget for both shipped models: {steps} iterations of stages
+1 / 2 / 3 (planned {planned}, capped at {caps} minutes for stages 1+2 / 3), batch {t['batch']},
+{t['crop'][0]}x{t['crop'][1]} crops of full-resolution frames, Adam lr {t['lr']} (the paper's 1e-4 x4 for the
+short run), PatchGAN narrowed to base width {t['disc_width']} (paper 64; its loss weight is 1e-3).
+A full schedule (`--schedule full`: lr 1e-4, D width 64, 256x512 crops, GPUs, `--nproc` for DDP) is
+{full} iterations; expect clearly better numbers from it.
 Command: `{t['command']}`. Data: `{t['data']['simulator']} --frames {t['data']['frames']} --seed
 {t['data']['seed']}` (repo commit `{t['repo_commit']}`); stage 3 on the unlabelled real frame
 `{t['real_frames_stage3']}`. Trained {t['date']}.

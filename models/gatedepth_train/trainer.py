@@ -80,7 +80,7 @@ class Trainer:
         self.model = GenWithAux(opts.arch, opts.width).to(self.device)
         if opts.init is not None:
             self.model.gen.load_state_dict(torch.load(opts.init, map_location="cpu")["state_dict"])
-        self.disc = PatchDiscriminator().to(self.device)
+        self.disc = PatchDiscriminator(base=opts.disc_width).to(self.device)
         self.renderer = ProfileRenderer(self.profiles).to(self.device)
         self.opt_g = torch.optim.Adam(self.model.parameters(), lr=opts.lr)
         self.opt_d = torch.optim.Adam(self.disc.parameters(), lr=opts.lr)
@@ -148,11 +148,14 @@ class Trainer:
     def train(self) -> dict[str, dict]:
         o = self.opts
         steps = {1: o.steps1, 2: o.steps2, 3: o.steps3}
+        total = sum(steps[s] for s in o.stage_list) or 1
         while self.stage_idx < len(o.stage_list):
             stage = o.stage_list[self.stage_idx]
-            self.run_stage(stage, steps[stage])
+            budget_s = o.max_minutes * 60.0 * steps[stage] / total if o.max_minutes > 0 else float("inf")
+            done = self.run_stage(stage, steps[stage], budget_s)
             if self.rank == 0:
-                self.stage_results[str(stage)] = self.validate()
+                self.stage_results[str(stage)] = {"steps_done": done, "steps_planned": steps[stage],
+                                                  **self.validate()}
                 self.write_metrics({"stage": stage, "event": "stage_done", **self.stage_results[str(stage)]})
             self.stage_idx += 1
             self.step = 0
@@ -169,8 +172,10 @@ class Trainer:
         real = self.loader(o.real_path, None, "none", salt=10 + stage) if stage == 3 else None
         return sim, real
 
-    def run_stage(self, stage: int, n_steps: int) -> None:
+    def run_stage(self, stage: int, n_steps: int, budget_s: float = float("inf")) -> int:
+        """Train ``stage`` up to ``n_steps`` (or until ``budget_s`` wall seconds); returns steps done."""
         o = self.opts
+        t_start = time.time()
         sim, real = self.batches(stage)
         self.model.train()
         train_d = stage == 1
@@ -208,6 +213,20 @@ class Trainer:
                 t0 = time.time()
             if self.step % o.ckpt_every == 0:
                 self.save_checkpoint()
+            if self.stop_now(time.time() - t_start > budget_s):
+                if self.rank == 0:
+                    print(f"stage {stage}: time budget {budget_s / 60:.1f} min reached at step {self.step}")
+                break
+        bar.close()
+        return self.step
+
+    def stop_now(self, local: bool) -> bool:
+        """All ranks stop together (rank 0 decides), so DDP collectives stay matched."""
+        if self.world == 1:
+            return local
+        flag = torch.tensor([1.0 if local else 0.0], device=self.device)
+        dist.broadcast(flag, src=0)
+        return bool(flag.item())
 
     # ---------------------------------------------------------------- evaluation
     @torch.no_grad()

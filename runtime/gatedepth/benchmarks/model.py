@@ -1,0 +1,243 @@
+"""Gated2Depth generator speed on 1280x720 frames, side by side on the same simulated frames:
+torch eager FP32 (same architecture, if torch is installed), onnxruntime FP32 (the shipped INT8
+model with its weights dequantised, i.e. the same network) and onnxruntime INT8 (the shipped file),
+for the paper-size and the real-time variant; ratios; frames/s; and how many int8 TOPS the network's
+convolutions achieve (onnxruntime profile) against a large MatMulInteger on this machine.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+from onnx import helper, numpy_helper
+
+from gatedepth import REPO_ROOT
+from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL, ModelCard, card_path_for, normalise
+
+H, W = 720, 1280
+CONV_OPS = {"Conv", "QLinearConv", "ConvInteger", "FusedConv", "NhwcQLinearConv", "NhwcFusedConv"}
+MATMUL_MKN = (1024, 4096, 4096)
+
+
+def bench_frames(n: int = 2) -> list[np.ndarray]:
+    """Preprocessed (1,3,720,1280) inputs from the simulator (night drive)."""
+    from gatedepth.gates import default_gates
+    from gatedepth.measurement import default_sensor
+    from gatedepth.sim import Drive, render_frame_set
+
+    drive, dark = Drive(seed=7, night=True), np.asarray(default_sensor().dark_levels)
+    out = []
+    for k in range(n):
+        z = render_frame_set(drive.scene_at(0.5 + 0.3 * k), default_gates(), np.random.default_rng(k))
+        out.append(normalise(z[:3], z[3], dark)[None])
+    return out
+
+
+def dequantize_qdq(model: onnx.ModelProto) -> onnx.ModelProto:
+    """FP32 twin of a QDQ model: constant weights dequantised, activation Q->DQ pairs removed."""
+    g = model.graph
+    inits = {t.name: t for t in g.initializer}
+    producer = {o: n for n in g.node for o in n.output}
+    rename: dict[str, str] = {}
+    keep, new_inits = [], []
+    for n in g.node:
+        if n.op_type == "DequantizeLinear" and n.input[0] in inits:
+            q = numpy_helper.to_array(inits[n.input[0]]).astype(np.float32)
+            scale = numpy_helper.to_array(inits[n.input[1]]).astype(np.float32)
+            zp = numpy_helper.to_array(inits[n.input[2]]).astype(np.float32) if len(n.input) > 2 else 0.0
+            axis = next((a.i for a in n.attribute if a.name == "axis"), 1)
+            shape = [1] * q.ndim
+            if np.ndim(scale) == 1 and q.ndim > 1:
+                shape[axis] = -1
+            w = (q - np.reshape(zp, shape)) * np.reshape(scale, shape)
+            new_inits.append(numpy_helper.from_array(w.astype(np.float32), n.output[0]))
+        elif n.op_type == "DequantizeLinear" and producer.get(n.input[0]) is not None \
+                and producer[n.input[0]].op_type == "QuantizeLinear":
+            rename[n.output[0]] = producer[n.input[0]].input[0]
+        elif n.op_type == "QuantizeLinear":
+            continue
+        else:
+            keep.append(n)
+    for n in keep:
+        for i, name in enumerate(n.input):
+            while name in rename:
+                name = rename[name]
+            n.input[i] = name
+    for o in g.output:
+        while o.name in rename:  # output directly behind a Q/DQ pair
+            o.name = rename[o.name]
+    used = {i for n in keep for i in n.input}
+    del g.node[:]
+    g.node.extend(keep)
+    kept_inits = [t for t in g.initializer if t.name in used] + [t for t in new_inits if t.name in used]
+    del g.initializer[:]
+    g.initializer.extend(kept_inits)
+    return model
+
+
+def conv_macs(model: onnx.ModelProto, h: int = H, w: int = W) -> int:
+    """Multiply-accumulates of every Conv for one (1,3,h,w) input (shape inference on fixed dims)."""
+    m = onnx.ModelProto()
+    m.CopyFrom(model)
+    dims = m.graph.input[0].type.tensor_type.shape.dim
+    for d, v in zip(dims, (1, 3, h, w), strict=True):
+        d.ClearField("dim_param")
+        d.dim_value = v
+    m = onnx.shape_inference.infer_shapes(m)
+    shapes = {vi.name: [d.dim_value for d in vi.type.tensor_type.shape.dim]
+              for vi in list(m.graph.value_info) + list(m.graph.output)}
+    inits = {t.name: list(t.dims) for t in m.graph.initializer}
+    total = 0
+    for n in m.graph.node:
+        if n.op_type != "Conv" or n.output[0] not in shapes or n.input[1] not in inits:
+            continue
+        _, cout, ho, wo = shapes[n.output[0]]
+        _, cin_g, kh, kw = inits[n.input[1]]
+        total += cout * ho * wo * cin_g * kh * kw
+    return int(total)
+
+
+def session(model: bytes | str, profile: bool = False) -> ort.InferenceSession:
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.enable_profiling = profile
+    return ort.InferenceSession(model, sess_options=opts, providers=["CPUExecutionProvider"])
+
+
+def time_ms(fn: object, frames: list[np.ndarray], repeats: int) -> float:
+    fn(frames[0])  # type: ignore[operator]  # warm-up
+    t = []
+    for k in range(repeats):
+        t0 = time.perf_counter()
+        fn(frames[k % len(frames)])  # type: ignore[operator]
+        t.append(time.perf_counter() - t0)
+    return float(np.median(t) * 1e3)
+
+
+def conv_time_ms(model_bytes: bytes, frame: np.ndarray) -> float:
+    """Time onnxruntime spends in convolution kernels for one frame (from its profile)."""
+    s = session(model_bytes, profile=True)
+    name = s.get_inputs()[0].name
+    s.run(None, {name: frame})
+    s.run(None, {name: frame})
+    path = s.end_profiling()
+    events = json.loads(Path(path).read_text())
+    Path(path).unlink(missing_ok=True)
+    runs: dict[int, float] = {}
+    run_idx = -1
+    for e in events:
+        if e.get("cat") == "Session" and e.get("name") == "model_run":
+            run_idx += 1
+        if e.get("cat") == "Node" and e.get("name", "").endswith("_kernel_time") \
+                and e.get("args", {}).get("op_name") in CONV_OPS:
+            runs[run_idx] = runs.get(run_idx, 0.0) + e["dur"] / 1e3
+    return min(runs.values()) if runs else float("nan")
+
+
+def matmul_integer_tops() -> float:
+    """int8 ops/s of one large MatMulInteger (uint8 x int8 -> int32) on this machine."""
+    m, k, n = MATMUL_MKN
+    rng = np.random.default_rng(0)
+    b = numpy_helper.from_array(rng.integers(-128, 127, (k, n), dtype=np.int8), "B")
+    node = helper.make_node("MatMulInteger", ["A", "B"], ["Y"])
+    a_info = helper.make_tensor_value_info("A", onnx.TensorProto.UINT8, [m, k])
+    y_info = helper.make_tensor_value_info("Y", onnx.TensorProto.INT32, [m, n])
+    graph = helper.make_graph([node], "mm", [a_info], [y_info], [b])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], ir_version=8)
+    s = session(model.SerializeToString())
+    a = rng.integers(0, 255, (m, k), dtype=np.uint8)
+    ms = time_ms(lambda x: s.run(None, {"A": x}), [a], 5)
+    return 2.0 * m * k * n / (ms * 1e-3) / 1e12
+
+
+def torch_eager_ms(arch: str, width: int, frames: list[np.ndarray], repeats: int) -> float | str:
+    try:
+        import torch
+    except ImportError:
+        return "skipped: torch not installed (make setup-train)"
+    sys.path.insert(0, str(REPO_ROOT / "models"))
+    try:
+        from gatedepth_train.networks import build_generator
+    except ImportError as exc:
+        return f"skipped: training code not importable ({exc})"
+    gen = build_generator(arch, width).eval()
+    tframes = [torch.from_numpy(f) for f in frames]
+    with torch.no_grad():
+        return time_ms(lambda x: gen(tframes[0] if x is None else x), tframes, repeats)  # type: ignore[arg-type]
+
+
+def bench_model(path: Path, frames: list[np.ndarray], repeats: int) -> dict:
+    card = ModelCard.load(card_path_for(path))
+    int8_bytes = path.read_bytes()
+    fp32_model = dequantize_qdq(onnx.load_from_string(int8_bytes))
+    fp32_bytes = fp32_model.SerializeToString()
+    s8, s32 = session(int8_bytes), session(fp32_bytes)
+    name = s8.get_inputs()[0].name
+    ms8 = time_ms(lambda x: s8.run(None, {name: x}), frames, repeats)
+    ms32 = time_ms(lambda x: s32.run(None, {name: x}), frames, repeats)
+    arch = card.raw["architecture"]
+    eager = torch_eager_ms(arch["arch"], int(arch["width"]), frames, max(2, repeats // 3))
+    macs = conv_macs(fp32_model)
+    conv_ms = conv_time_ms(int8_bytes, frames[0])
+    out = {"model": path.name, "ms_onnxruntime_int8": ms8, "ms_onnxruntime_fp32": ms32,
+           "ms_torch_eager_fp32": eager, "fps_int8": 1e3 / ms8, "int8_speedup_vs_ort_fp32": ms32 / ms8,
+           "conv_gmacs_per_frame": macs / 1e9, "int8_conv_ms": conv_ms,
+           "int8_conv_tops": 2.0 * macs / (conv_ms * 1e-3) / 1e12 if np.isfinite(conv_ms) else float("nan"),
+           "int8_network_tops": 2.0 * macs / (ms8 * 1e-3) / 1e12}
+    if isinstance(eager, float):
+        out["int8_speedup_vs_torch_eager"] = eager / ms8
+    return out
+
+
+def run(out_dir: Path) -> dict:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frames = bench_frames()
+    result: dict = {"frame": f"{W}x{H}", "threads": "onnxruntime default (all cores)",
+                    "note": "FP32 = the shipped INT8 model with dequantised weights (same network); "
+                            "torch eager = same architecture, random weights"}
+    for key, path, repeats in (("paper", PAPER_MODEL, 3), ("realtime", REALTIME_MODEL, 15)):
+        if not path.exists():
+            result[key] = f"skipped: {path} missing (make model)"
+            continue
+        print(f"bench model {key}: {path.name}", flush=True)
+        result[key] = bench_model(path, frames, repeats)
+    result["matmulinteger_tops"] = matmul_integer_tops()
+    for key in ("paper", "realtime"):
+        if isinstance(result.get(key), dict):
+            m = result[key]
+            m["share_of_matmulinteger_rate"] = m["int8_conv_tops"] / result["matmulinteger_tops"]
+    try:
+        from gatedepth.visualize import text_picture, write_png
+
+        write_png(out_dir / "model_bench.png", text_picture(summary_text(result)))
+    except ImportError:
+        pass
+    print(summary_text(result))
+    return result
+
+
+def summary_text(r: dict) -> str:
+    lines = [f"Gated2Depth generator, {r['frame']} frame, ms per frame (median)"]
+    for key in ("paper", "realtime"):
+        m = r.get(key)
+        if not isinstance(m, dict):
+            lines.append(f"{key}: {m}")
+            continue
+        eager = m["ms_torch_eager_fp32"]
+        eager_s = f"{eager:.0f}" if isinstance(eager, float) else "n/a"
+        ratio = m.get("int8_speedup_vs_torch_eager")
+        vs_eager = f", vs eager {ratio:.1f}x" if ratio is not None else ""
+        lines.append(f"{key:9s} torch eager FP32 {eager_s} | ORT FP32 {m['ms_onnxruntime_fp32']:.0f} | "
+                     f"ORT INT8 {m['ms_onnxruntime_int8']:.0f} ({m['fps_int8']:.1f} fps) | INT8 vs FP32 "
+                     f"{m['int8_speedup_vs_ort_fp32']:.2f}x" + vs_eager)
+        lines.append(f"{'':9s} convs {m['conv_gmacs_per_frame']:.1f} GMAC, {m['int8_conv_ms']:.0f} ms -> "
+                     f"{m['int8_conv_tops']:.2f} int8 TOPS")
+    lines.append(f"MatMulInteger {MATMUL_MKN}: {r['matmulinteger_tops']:.2f} int8 TOPS")
+    return "\n".join(lines)
