@@ -88,7 +88,9 @@ $(FW_BUILD)/fuzz/fuzz_%: $(FW_DIR)/fuzz/fuzz_%.c $(FW_fuzz_LIB) | $(FW_GEN_HDRS)
 	clang $(FW_WARN) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
 	  $(FW_CPPFLAGS) $< $(FW_fuzz_LIB) -o $@ $(FW_LIBS)
 
-FW_QEMU := qemu-aarch64-static -L /usr/aarch64-linux-gnu
+# qemu-user loads the arm64 libraries from the multiarch root when libc6:arm64 is installed: the
+# cross libc under /usr/aarch64-linux-gnu hangs in pthread_create under qemu 7.2 (measured here).
+FW_QEMU := qemu-aarch64-static -L $(if $(wildcard /lib/ld-linux-aarch64.so.1),/,/usr/aarch64-linux-gnu)
 FW_A := $(FW_HOST_ARCH)
 FW_S := $(FW_HOST_ARCH)-san
 FW_RUNNER_$(FW_A) :=

@@ -189,7 +189,6 @@ static void fill_header(struct gd_ring *r)
 
 struct gd_ring *gd_ring_open(const char *spec, char *err, size_t errlen)
 {
-	char path[600];
 	struct gd_ring *r;
 	struct stat st;
 	int fd;
@@ -200,6 +199,8 @@ struct gd_ring *gd_ring_open(const char *spec, char *err, size_t errlen)
 		return NULL;
 	}
 	if (strncmp(spec, "ivshmem:", 8) == 0) {
+		char path[600];
+
 		if (gd_ivshmem_find(NULL, (unsigned)strtoul(spec + 8, NULL, 10), path, sizeof(path)) != 0) {
 			errf(err, errlen, "no ivshmem device", spec);
 			return NULL;

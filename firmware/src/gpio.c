@@ -61,7 +61,7 @@ void gd_gpio_set_write_hook(struct gd_gpio *g, gd_gpio_write_hook hook, void *ct
 
 int gd_gpio_write(struct gd_gpio *g, enum gd_gpio_line line, int value)
 {
-	int rc, back;
+	int rc;
 
 	if ((unsigned)line >= GD_GPIO_LINES || line == GD_GPIO_ILLUM_FAULT) {
 		errno = EINVAL;
@@ -75,7 +75,9 @@ int gd_gpio_write(struct gd_gpio *g, enum gd_gpio_line line, int value)
 		g->writes++;
 		if (g->hook)
 			g->hook(line, value, gd_mono_ns(), g->hook_ctx);
-		back = g->ops->get(g->ctx, line);
+		int back = g->ops->get(g->ctx, line);
+
+
 		rc = back < 0 ? -1 : (back != value ? GD_GPIO_MISMATCH : 0);
 	}
 	pthread_mutex_unlock(&g->lock);

@@ -62,7 +62,6 @@ static void drive(struct gd_interlock *il, int on)
 static uint32_t evaluate(struct gd_interlock *il, uint64_t now)
 {
 	uint32_t f = il->ext | il->latched;
-	uint64_t since;
 	int illum;
 
 	if (!il->vehicle_seen) {
@@ -76,7 +75,7 @@ static uint32_t evaluate(struct gd_interlock *il, uint64_t now)
 			f |= GD_FAULT_CAN_TIMEOUT;
 	}
 	if (il->capturing) {
-		since = il->frame_ns > il->capture_since_ns ? il->frame_ns : il->capture_since_ns;
+		uint64_t since = il->frame_ns > il->capture_since_ns ? il->frame_ns : il->capture_since_ns;
 		if (now > since && now - since > il->lim.camera_timeout_ns)
 			f |= GD_FAULT_CAMERA_STALL;
 	}

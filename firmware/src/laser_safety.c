@@ -142,13 +142,12 @@ int gd_safety_allow(struct gd_safety *s, uint64_t now_ns, uint32_t pulses, uint3
 
 void gd_safety_record(struct gd_safety *s, uint64_t now_ns, uint32_t pulses, uint32_t pulse_width_ns)
 {
-	struct event *e;
-
 	expire(s, now_ns);
 	if (s->count == WINDOW_EVENTS) { /* cannot happen after allow(); keep the oldest, merge */
 		s->ev[(s->head + s->count - 1) % WINDOW_EVENTS].on_ns += (uint64_t)pulses * pulse_width_ns;
 	} else {
-		e = &s->ev[(s->head + s->count) % WINDOW_EVENTS];
+		struct event *e = &s->ev[(s->head + s->count) % WINDOW_EVENTS];
+
 		e->t_ns = now_ns;
 		e->on_ns = (uint64_t)pulses * pulse_width_ns;
 		s->count++;

@@ -44,7 +44,7 @@ static void write_set(struct gd_ring *r, uint64_t n)
 
 int main(int argc, char **argv)
 {
-	char err[256], line[16];
+	char err[256];
 	struct gd_ring *r;
 	uint64_t count, lap;
 
@@ -64,6 +64,8 @@ int main(int argc, char **argv)
 	printf("ready %" PRIu64 " %016" PRIx64 "\n", gd_ring_last_seq(r), gd_ring_session(r));
 	fflush(stdout);
 	if (lap) {
+		char line[16];
+
 		if (!fgets(line, sizeof(line), stdin))
 			return 1;
 		for (uint64_t n = count + 1; n <= count + lap; n++)

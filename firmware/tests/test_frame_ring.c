@@ -67,14 +67,14 @@ static void test_publish_protocol(void **state)
 	char path[256], err[256];
 	struct gd_ring_meta m = {0};
 	struct gd_ring *r;
-	uint16_t *img;
 
 	(void)state;
 	tmpname(path, sizeof(path), "pub");
 	r = gd_ring_open(path, err, sizeof(err));
 	assert_non_null(r);
 	for (uint64_t n = 1; n <= GD_RING_SLOTS + 2; n++) {
-		img = gd_ring_begin(r, n);
+		uint16_t *img = gd_ring_begin(r, n);
+
 		assert_ptr_equal(img, (uint16_t *)((unsigned char *)gd_ring_base(r) + slot_off(n) + GD_SLOT_OFF_IMAGES));
 		assert_int_equal(u64(r, slot_off(n) + GD_SLOT_OFF_SEQLOCK), 2 * n - 1); /* odd while written */
 		for (unsigned k = 0; k < GD_RING_IMAGES; k++)
