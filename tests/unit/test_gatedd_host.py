@@ -1,0 +1,184 @@
+"""gatedd end to end in host mode (no CAN, fake GPIO lines): a minimal simulated camera on a UNIX
+socket + shared-memory pixels (camera_sim_proto.h), the frame ring read back with RingReader."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gatedepth import HW_DIR, REPO_ROOT
+from gatedepth.ring import RingReader
+
+GATEDD = REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
+WIDTH, HEIGHT, STRIDE, REGION = 1280, 720, 1280 * 720 * 2 + 4096, 8388608
+
+
+@pytest.fixture(scope="module")
+def gatedd() -> Path:
+    if shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    subprocess.run(["make", "--no-print-directory", "-s", "firmware"], cwd=REPO_ROOT, check=True,
+                   stdout=subprocess.DEVNULL)
+    return GATEDD
+
+
+class FakeCamera:
+    """Answers PING/PROGRAM/EXPOSE; writes image k = (seq * 4 + k) % 1024 everywhere; can stall."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.pixels_path = Path(f"/dev/shm/gd-test-camsim-{os.getpid()}")
+        with self.pixels_path.open("w+b") as f:
+            f.truncate(REGION)
+        self.pixels = np.memmap(self.pixels_path, np.uint8, "r+", shape=(REGION,))
+        self.sock_path = str(tmp / "camsim.sock")
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.sock.bind(self.sock_path)
+        self.sock.listen(1)
+        self.stalled = threading.Event()
+        self.stop = threading.Event()
+        self.programs: list[str] = []
+        self.lasers: list[tuple[int, int, int]] = []
+        self.thread = threading.Thread(target=self.serve, daemon=True)
+        self.thread.start()
+
+    def image(self, k: int) -> np.ndarray:
+        return self.pixels[k * STRIDE: k * STRIDE + WIDTH * HEIGHT * 2].view(np.uint16).reshape(HEIGHT, WIDTH)
+
+    def serve(self) -> None:
+        conn, _ = self.sock.accept()
+        buf = b""
+        with conn:
+            conn.settimeout(0.1)
+            while not self.stop.is_set():
+                try:
+                    data = conn.recv(4096)
+                except TimeoutError:
+                    continue
+                if not data:
+                    return
+                buf += data
+                while b"\n" in buf:
+                    line, buf = buf.split(b"\n", 1)
+                    w = line.decode().split()
+                    if w[0] == "PING":
+                        conn.sendall(b"PONG\n")
+                    elif w[0] == "PROGRAM":
+                        self.programs.append(line.decode())
+                        conn.sendall(f"OK PROGRAM {w[1]}\n".encode())
+                    elif w[0] == "EXPOSE" and not self.stalled.is_set():
+                        seq, k, laser = int(w[1]), int(w[2]), int(w[3])
+                        self.lasers.append((seq, k, laser))
+                        self.image(k)[:] = (seq * 4 + k) % 1024
+                        conn.sendall(f"FRAME {seq} {k}\n".encode())
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+        del self.pixels
+        self.pixels_path.unlink(missing_ok=True)
+
+
+def start(gatedd: Path, tmp: Path, cam: FakeCamera, *extra: str) -> tuple[subprocess.Popen[str], Path]:
+    ring = tmp / "ring"
+    args = [str(gatedd), "-c", str(HW_DIR / "ecu" / "gatedd.conf"), "--can", "none", "--gpio", "none",
+            "--ring", str(ring), "--camera", "sim", "--camera-control", cam.sock_path,
+            "--camera-pixels", str(cam.pixels_path), *extra]
+    proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 10
+    while not ring.exists() or ring.stat().st_size == 0:
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    return proc, ring
+
+
+def stop(proc: subprocess.Popen[str]) -> str:
+    proc.terminate()
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    return err
+
+
+def test_frame_sets_with_laser_and_pixels(gatedd, tmp_path):
+    cam = FakeCamera(tmp_path)
+    proc, ring = start(gatedd, tmp_path, cam, "--autorun", "--vehicle-speed", "30")
+    try:
+        time.sleep(0.5)
+        with RingReader(ring) as r:
+            fs = r.wait(2.0)
+            assert fs is not None
+            fs = r.wait(2.0)  # a whole fresh one
+            assert fs is not None
+            assert fs.config_id == 1 and fs.laser_on and not fs.synced and not fs.camera_error
+            assert fs.gates.tolist() == [[112, 259, 101, 500], [357, 460, 324, 630], [584, 749, 245, 1270]]
+            for k in range(4):
+                assert int(fs.images[k, 100, 200]) == (fs.seq * 4 + k) % 1024
+                assert int(fs.images[k].min()) == int(fs.images[k].max())
+            exp = fs.exposure_mono_ns
+            assert all(np.diff(exp) > 4_000_000) and exp[0] == fs.mono_time_ns  # 120 Hz ticks
+            assert fs.valid()
+            n0, t0 = fs.seq, time.monotonic()
+            time.sleep(1.0)
+            rate = (r.header()["last_seq"] - n0) / (time.monotonic() - t0)
+            assert 20 < rate < 40  # 30 frame sets/s
+            del fs
+    finally:
+        err = stop(proc)
+        cam.close()
+    assert cam.programs[0] == "PROGRAM 1 112 259 101 500 357 460 324 630 584 749 245 1270"
+    lasers = {k: {las for _, kk, las in cam.lasers if kk == k} for k in range(4)}
+    assert lasers[3] == {0}  # the ambient exposure never has the laser
+    assert 1 in lasers[0] and 1 in lasers[2]
+    assert "standby -> running" in err or "armed -> running" in err
+
+
+def test_standstill_captures_without_laser(gatedd, tmp_path):
+    cam = FakeCamera(tmp_path)
+    proc, ring = start(gatedd, tmp_path, cam, "--autorun", "--vehicle-speed", "0")
+    try:
+        with RingReader(ring) as r:
+            fs = r.wait(3.0)
+            assert fs is not None and not fs.laser_on
+            del fs
+    finally:
+        err = stop(proc)
+        cam.close()
+    assert {las for _, _, las in cam.lasers} == {0}
+    assert "-> armed" in err
+
+
+def test_camera_stall_faults_and_recovers(gatedd, tmp_path):
+    cam = FakeCamera(tmp_path)
+    proc, ring = start(gatedd, tmp_path, cam, "--autorun", "--vehicle-speed", "30")
+    try:
+        with RingReader(ring) as r:
+            assert r.wait(3.0) is not None
+            cam.stalled.set()
+            time.sleep(0.3)
+            cam.stalled.clear()
+            time.sleep(0.5)
+            fs = r.wait(2.0)
+            assert fs is not None
+            del fs
+    finally:
+        err = stop(proc)
+        cam.close()
+    assert "interlock: camera_stall set" in err
+    assert "running -> fault" in err
+    assert "interlock: camera_stall cleared" in err and "fault -> running" in err
+
+
+def test_bad_config_flag_is_named(gatedd):
+    out = subprocess.run([str(gatedd), "-c", str(HW_DIR / "ecu" / "gatedd.conf"), "--set",
+                          "timing.sensor_rate_hz=fast"], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert "timing.sensor_rate_hz: 'fast' is not a number" in out.stderr
+    helptext = subprocess.run([str(gatedd), "--help"], capture_output=True, text=True, check=True).stdout
+    assert "--can IF|none" in helptext and "interlock.camera_timeout_ms" in helptext
