@@ -43,7 +43,10 @@ def test_infer_then_eval_on_simulated_data_prints_the_paper_table(tmp_path, caps
         assert row["images"] == len(ids[f"test_{label}"])
         assert row["mae"] < 1.0 and row["delta1"] > 95 and row["completeness"] > 80
     png = tmp_path / "table.png"
-    assert main(["eval", str(tmp_path / "sim"), "--pred", str(pred), "--out-png", str(png)]) == 0
+    assert main(["eval", str(tmp_path / "sim"), "--pred", str(pred), "--out-png", str(png),
+                 "--error-maps", str(tmp_path / "err")]) == 0
+    assert sorted(p.name for p in (tmp_path / "err").iterdir()) == sorted(
+        f"{i}_error.png" for v in ids.values() for i in v)
     out = capsys.readouterr().out
     assert "RMSE [m]" in out and "\nday " in out and "\nnight " in out
     assert png.stat().st_size > 1000

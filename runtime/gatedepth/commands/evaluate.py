@@ -12,6 +12,7 @@ import contextlib
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -26,7 +27,7 @@ from gatedepth.metrics import (
     evaluation_mask,
     format_table,
 )
-from gatedepth.visualize import text_picture, write_png
+from gatedepth.visualize import error_map, text_picture, write_png
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -41,10 +42,13 @@ def register(parser: argparse.ArgumentParser) -> None:
     kind.add_argument("--sim", action="store_true", help="simulated-data protocol (dense, 3-150 m)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON instead")
     parser.add_argument("--out-png", type=Path, default=None, help="also write the table as a PNG picture")
+    parser.add_argument("--error-maps", type=Path, default=None, metavar="DIR",
+                        help="write DIR/<id>_error.png: |prediction - ground truth| (0-10 m) where scored")
 
 
 def evaluate(ds: Dataset, pred_dir: Path, groups: list[tuple[str, list[str]]], real: bool | None = None,
-             progress: bool = True) -> tuple[list[tuple[str, dict[str, float]]], bool]:
+             progress: bool = True,
+             error_maps: Path | None = None) -> tuple[list[tuple[str, dict[str, float]]], bool]:
     """Rows (label, aggregated metrics) and whether the real-data protocol was used."""
     if real is None:  # simulated datasets carry dense depth
         first = groups[0][1][0]
@@ -68,6 +72,12 @@ def evaluate(ds: Dataset, pred_dir: Path, groups: list[tuple[str, list[str]]], r
                 raise DatasetError(f"{pred_path}: shape {pred.shape} != ground truth {gt.shape}")
             mask = evaluation_mask(gt.shape, REAL_BORDER_PX if real else 0)
             per_image.append(compute_metrics(pred, gt, mask, clip))
+            if error_maps is not None:
+                scored = np.where(mask, gt, 0.0)
+                img = error_map(np.clip(pred, *clip) * (pred > 0), np.clip(scored, *clip) * (scored > 0))
+                if real:  # sparse lidar points: grow them so that they can be seen
+                    img = cv2.dilate(img, np.ones((3, 3), np.uint8))
+                write_png(error_maps / f"{sample_id}_error.png", img)
         rows.append((label, aggregate(per_image)))
     return rows, real
 
@@ -77,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         ds = Dataset(args.root)
         groups = select_ids(ds, args.split, args.ids)
         rows, real = evaluate(ds, args.pred, groups, True if args.real else (False if args.sim else None),
-                              progress=not args.json)
+                              progress=not args.json, error_maps=args.error_maps)
     except DatasetError as exc:
         raise CommandError(str(exc)) from exc
     method = args.pred.name
