@@ -11,14 +11,15 @@ from gatedepth.sim.camera import Camera
 SCALE = 0.25
 
 
-def ramp_scene(depth_m: np.ndarray, albedo: float = 0.5, ambient: float = 0.0, fog: float = 0.0) -> Scene:
+def ramp_scene(depth_m: np.ndarray, albedo: float | np.ndarray = 0.5, ambient: float = 0.0,
+               fog: float = 0.0) -> Scene:
     """One row of pixels at the given depths: isolates the renderer from the scene geometry."""
     depth = depth_m.astype(np.float32)[None, :]
     cam = Camera(width=depth.shape[1], height=1)
     att = None
     if fog > 0:
         att = np.exp(-2.0 * fog * depth * cam.ray_norm).astype(np.float32)
-    return Scene(depth=depth, albedo=np.full(depth.shape, albedo, np.float32),
+    return Scene(depth=depth, albedo=np.broadcast_to(np.asarray(albedo, np.float32), depth.shape).copy(),
                  ambient=np.full(depth.shape, ambient, np.float32), material=np.zeros(depth.shape, np.uint8),
                  lit=depth > 0, camera=cam, origin=(0.0, 0.0, 0.0), fog=fog, attenuation=att)
 
@@ -96,8 +97,10 @@ def test_fog_attenuates_returns_two_way_and_backscatters_into_the_gates():
     beta = 0.02
     r = np.array([8.0, 60.0, 0.0])
     g = default_gates()
-    clear = render_frame_set(ramp_scene(r, albedo=0.8), g, None).astype(np.float64)[:, 0]
-    foggy = render_frame_set(ramp_scene(r, albedo=0.8, fog=beta), g, None).astype(np.float64)[:, 0]
+    albedo = np.array([0.2, 1.0, 0.0])  # below saturation at 8 m, plenty of signal at 60 m
+    clear = render_frame_set(ramp_scene(r, albedo=albedo), g, None).astype(np.float64)[:, 0]
+    foggy = render_frame_set(ramp_scene(r, albedo=albedo, fog=beta), g, None).astype(np.float64)[:, 0]
+    assert clear[:3].max() < 1023
     veil = render_frame_set(ramp_scene(r, albedo=0.0, fog=beta), g, None).astype(np.float64)[:, 0]
     black = render_frame_set(ramp_scene(r, albedo=0.0), g, None).astype(np.float64)[:, 0]
     # Return above the fog's own veil, relative to the clear return: exp(-2 beta r) (slice 0 at

@@ -12,6 +12,7 @@ from gatedepth.sim.raster import cast
 from gatedepth.sim.scene import Material, Primitive, Scene
 from gatedepth.sim.shade import shade
 from gatedepth.sim.shadow import DEFAULT_OFFSET_M, beam_pattern, illuminated
+from gatedepth.sim.texture import lookup_smooth
 from gatedepth.sim.weather import fog_attenuation
 from gatedepth.sim.world import LANE_X_M, World
 
@@ -99,11 +100,18 @@ def compose_scene(prims: list[Primitive], cam: Camera, origin: tuple[float, floa
     sky_dn = amb_level * (0.75 + 0.5 * np.exp(-elev / 0.08))
     # Plus a floor of light bounced between surfaces (the real frame has no truly black pixels).
     ambient = np.where(sky, sky_dn, amb_level * (2.0 * albedo_tex * sh.sky_view + AMBIENT_FLOOR))
+    # Clouds: the sky is not one grey level (direction-fixed, drifts slowly with time).
+    sk = np.flatnonzero(sky)
+    if sk.size:
+        rows, cols = np.divmod(sk, cam.width)
+        cloud = lookup_smooth(cam.ray_x[cols] * 8.0 + 0.02 * t, cam.ray_y[rows] * 8.0, 0.25, 4242)
+        ambient.ravel()[sk] *= (1.0 + 0.5 * cloud).astype(np.float32)
     if night:
         ambient = ambient + sh.emission * np.float32(j.ambient_scale)
         win = np.flatnonzero(sh.material == Material.WINDOW)
-        lit_win = win[_cell_hash(sh.x.ravel()[win] + sh.z.ravel()[win], sh.y.ravel()[win]) < 0.15]
-        ambient.ravel()[lit_win] += np.float32(120.0)
+        h = _cell_hash(sh.x.ravel()[win] + sh.z.ravel()[win], sh.y.ravel()[win])
+        on = h < 0.15
+        ambient.ravel()[win[on]] += (40.0 + 1200.0 * h[on]).astype(np.float32)  # 40..220 DN rooms
     att = None
     if fog > 0:
         att = fog_attenuation(depth * cam.ray_norm, fog)

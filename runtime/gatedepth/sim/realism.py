@@ -108,22 +108,33 @@ def _hist_panel(hr: np.ndarray, hs: np.ndarray, size: tuple[int, int], text: str
         x = int(30 + (w - 40) * dn / 1023)
         cv2.line(panel, (x, h - 30), (x, h - 25), (0, 0, 0), 1)
         cv2.putText(panel, str(dn), (x - 10, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
-    cv2.putText(panel, "real", (w - 150, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (200, 110, 30), 2)
-    cv2.putText(panel, "sim", (w - 80, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (30, 120, 240), 2)
-    cv2.putText(panel, text, (35, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
+    cv2.putText(panel, "real", (w - 150, 46), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (200, 110, 30), 2)
+    cv2.putText(panel, "sim", (w - 80, 46), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (30, 120, 240), 2)
+    cv2.putText(panel, text, (20, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
     return panel
+
+
+def closest_frame(real: np.ndarray, sim: np.ndarray) -> int:
+    """Index of the simulated frame whose slice histograms are nearest the real ones (for display)."""
+    border = (real > 0).all(axis=0)
+    cost = [sum(wasserstein_dn(histogram(real[i][border]), histogram(f[i][border])) for i in range(3))
+            for f in sim]
+    return int(np.argmin(cost))
 
 
 def picture(real: np.ndarray, sim: np.ndarray, result: dict) -> np.ndarray:
     size = (480, 270)
     rows = []
+    k = closest_frame(real, sim)
     for i in range(3):
         r = _display(real[i], size)
-        s = _display(sim[0, i], size)
+        s = _display(sim[k, i], size)
         cv2.putText(r, f"real slice {i}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)
         cv2.putText(s, f"simulated slice {i}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)
+        cv2.putText(s, f"night drive {SIM_DRIVES[k][0]} (closest of {len(sim)})", (8, size[1] - 10),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 255, 255), 1)
         sl = result["slices"][i]
-        text = f"W1 {sl['wasserstein_dn']:.1f} DN  H {sl['hellinger']:.3f}"
+        text = f"all {len(sim)} sim frames: W1 {sl['wasserstein_dn']:.1f} DN  H {sl['hellinger']:.3f}"
         rows.append(np.hstack([r, s, _hist_panel(sl["real_hist"], sl["sim_hist"], size, text)]))
     return np.vstack(rows)
 

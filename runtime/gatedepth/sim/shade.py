@@ -102,7 +102,7 @@ def shade(hits: Hits, prims: list[Primitive], cam: Camera, origin: tuple[float, 
              | ((rx > 5.75) & (rx < 5.9)))
     road = road[paint]
     mat[road] = Material.MARKING
-    alb[road] = 0.45
+    alb[road] = 0.45 * (1.0 + 0.4 * var[road])  # worn paint
     retro[road] = 0.3  # glass beads
 
     # Facade windows on a per-building grid.

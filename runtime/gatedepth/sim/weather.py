@@ -6,7 +6,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-BACKSCATTER_GAIN = 0.5  # share of the extinction that scatters back towards the camera (phase)
+# A fog layer dr thick returns like a Lambertian target of albedo pi * beta_pi * dr, where the
+# backscatter coefficient beta_pi = beta * P(180 deg) / 4 pi is ~3 % of the extinction per sr for
+# fog droplets (Mie): about 0.1 beta dr.
+BACKSCATTER_GAIN = 0.1
+OVERLAP_M = 2.0  # illuminator beam and camera field of view overlap only beyond ~2 m
 
 
 def fog_attenuation(range_m: np.ndarray, extinction: float) -> np.ndarray:
@@ -21,8 +25,8 @@ def backscatter_table(profiles: Callable[[np.ndarray], np.ndarray], extinction: 
     Each fog layer [r, r+dr] returns like a target of albedo k*beta*dr at range r, so a pixel whose
     ray ends at range R (or at r_max for the sky) collects B_i(R). Returns (r grid, (N, 3) table)."""
     r = np.arange(0.0, r_max + step, step)
-    rc = np.clip(r, 1.5, None)  # profiles are only defined away from the camera; gates are closed there
-    c = np.clip(profiles(rc), 0.0, None) * np.exp(-2.0 * extinction * r)[:, None]
+    overlap = np.clip((r - 0.5 * OVERLAP_M) / (0.5 * OVERLAP_M), 0.0, 1.0)[:, None]
+    c = np.clip(profiles(r), 0.0, None) * np.exp(-2.0 * extinction * r)[:, None] * overlap
     dens = BACKSCATTER_GAIN * extinction * c
     cum = np.concatenate([np.zeros((1, c.shape[1])), np.cumsum(0.5 * (dens[1:] + dens[:-1]) * step, axis=0)])
     return r, cum
