@@ -58,6 +58,7 @@ struct daemon {
 	struct gd_ring_meta meta;
 	int set_laser_all, set_error;
 	uint64_t published, camera_timeouts;
+	enum gd_status_state reported; /* state of the last GatedStatus sent */
 	int stop;
 };
 
@@ -324,6 +325,7 @@ static void heartbeat(struct daemon *d)
 	struct gd_can_frame f;
 
 	st.state = gd_sequencer_state(d->seq);
+	d->reported = st.state;
 	st.laser_on = (uint8_t)gd_interlock_laser_is_on(d->il);
 	st.sync_state = (uint8_t)(d->rx ? gd_canrx_sync_state(d->rx, now) : GD_SYNC_NEVER);
 	st.fault_bits = (uint16_t)gd_interlock_faults(d->il);
@@ -340,6 +342,12 @@ static int setup(struct daemon *d)
 	char err[512];
 	sigset_t sigs;
 
+	/* SIGINT/SIGTERM are read from a signalfd by the loop (so a stop always drops the laser) */
+	sigemptyset(&sigs);
+	sigaddset(&sigs, SIGINT);
+	sigaddset(&sigs, SIGTERM);
+	sigprocmask(SIG_BLOCK, &sigs, NULL);
+	d->sig_fd = signalfd(-1, &sigs, SFD_NONBLOCK | SFD_CLOEXEC);
 	if (strcmp(d->cfg.gpio_chip, "none") == 0) {
 		d->gpio = gd_gpio_open_fake();
 	} else {
@@ -365,7 +373,7 @@ static int setup(struct daemon *d)
 	gd_log(GD_LOG_INFO, "ring: %s session %016llx", d->cfg.ring, (unsigned long long)gd_ring_session(d->ring));
 	if (strcmp(d->cfg.camera_backend, "none") != 0) {
 		d->cam = gd_camera_open(d->cfg.camera_backend, d->cfg.camera_control, d->cfg.camera_pixels,
-					d->cfg.camera_timeout_ns, err, sizeof(err));
+					d->cfg.camera_timeout_ns, d->cfg.timing.clock_hz, err, sizeof(err));
 		if (!d->cam) {
 			gd_log(GD_LOG_ERR, "%s", err);
 			return -1;
@@ -397,11 +405,6 @@ static int setup(struct daemon *d)
 	}
 	d->sensor_tfd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);
 	d->hb_tfd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);
-	sigemptyset(&sigs);
-	sigaddset(&sigs, SIGINT);
-	sigaddset(&sigs, SIGTERM);
-	sigprocmask(SIG_BLOCK, &sigs, NULL);
-	d->sig_fd = signalfd(-1, &sigs, SFD_NONBLOCK | SFD_CLOEXEC);
 	if (d->sensor_tfd < 0 || d->hb_tfd < 0 || d->sig_fd < 0 ||
 	    arm_timer(d->sensor_tfd, (uint64_t)(1e9 / d->cfg.timing.sensor_rate_hz + 0.5)) != 0 ||
 	    arm_timer(d->hb_tfd, d->cfg.heartbeat_ns) != 0) {
@@ -477,6 +480,8 @@ static int run(struct daemon *d)
 		if (pfd[ihb].revents) {
 			drain_timer(d->hb_tfd);
 			heartbeat(d);
+		} else if (gd_sequencer_state(d->seq) != d->reported) {
+			heartbeat(d); /* a transition is reported at once, not at the next 100 ms tick */
 		}
 	}
 	gd_log(GD_LOG_NOTICE, "stopped after %llu frame sets (%llu camera timeouts, %llu exposures refused by the budget)",

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gatedepth import HW_DIR, REPO_ROOT
-from gatedepth.ring import RingReader
+from gatedepth.ring import RingError, RingReader
 
 GATEDD = REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
 WIDTH, HEIGHT, STRIDE, REGION = 1280, 720, 1280 * 720 * 2 + 4096, 8388608
@@ -92,11 +92,14 @@ def start(gatedd: Path, tmp: Path, cam: FakeCamera, *extra: str) -> tuple[subpro
             "--camera-pixels", str(cam.pixels_path), *extra]
     proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 10
-    while not ring.exists() or ring.stat().st_size == 0:
+    while True:  # until gatedd has written the ring header
         assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
         assert time.monotonic() < deadline
-        time.sleep(0.02)
-    return proc, ring
+        try:
+            RingReader(ring).close()
+            return proc, ring
+        except RingError:
+            time.sleep(0.02)
 
 
 def stop(proc: subprocess.Popen[str]) -> str:

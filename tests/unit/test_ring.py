@@ -125,3 +125,22 @@ def test_bad_rings_are_named(tmp_path):
         f.truncate(L["GD_RING_TOTAL_SIZE"])
     with pytest.raises(RingError, match="magic"):
         RingReader(blank)
+
+
+def test_ring_command_info_watch_dump(writer, tmp_path, capsys):
+    from gatedepth.cli import main
+
+    path = tmp_path / "ring"
+    run_writer(writer, path, 4)
+    assert main(["ring", "info", "--ring", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "last_seq: 4" in out and "slots: 8" in out
+    assert main(["ring", "watch", "--ring", str(path), "--count", "1"]) == 0
+    assert "seq 4 config 104" in capsys.readouterr().out
+    assert main(["ring", "dump", "--ring", str(path), "--count", "1", "--out", str(tmp_path / "d")]) == 0
+    import cv2
+
+    img = cv2.imread(str(tmp_path / "d" / "00000004_gated1.png"), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(img, expected_image(4, 1))
+    assert main(["ring", "info", "--ring", str(tmp_path / "none")]) == 1
+    assert "cannot open the frame ring" in capsys.readouterr().err

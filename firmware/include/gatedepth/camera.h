@@ -46,10 +46,10 @@ struct gd_camera *gd_camera_new(const struct gd_camera_ops *ops, void *ctx);
 /*
  * Open a backend by name: "sim" (control = UNIX socket path or tty/char device,
  * pixels = file path or "ivshmem:N") or "v4l2" (control = serial port of the
- * gate registers, pixels = /dev/videoN). NULL + message in err.
+ * gate registers in ticks of clock_hz, pixels = /dev/videoN). NULL + message in err.
  */
 struct gd_camera *gd_camera_open(const char *backend, const char *control, const char *pixels,
-				 uint64_t timeout_ns, char *err, size_t errlen);
+				 uint64_t timeout_ns, uint64_t clock_hz, char *err, size_t errlen);
 void gd_camera_free(struct gd_camera *c);
 
 int gd_camera_program(struct gd_camera *c, const struct gd_gate_config *gates);
