@@ -24,9 +24,9 @@ SCHEDULES: dict[str, dict[str, dict]] = {
         # Measured: with ~7 sessions sharing 2 cores, one session gets ~0.3 core, so the short
         # schedule also narrows D (width 16), uses 96x192 crops and a 4x higher learning rate.
         "paper": {"arch": "paper", "width": 32, "crop": (96, 192), "batch": 4, "steps": (600, 400, 120),
-                  "minutes": (22.0, 5.0), "lr": 4e-4, "disc_width": 16},
+                  "minutes": (27.0, 5.0), "lr": 4e-4, "disc_width": 16},
         "realtime": {"arch": "realtime", "width": 16, "crop": (96, 192), "batch": 4,
-                     "steps": (1200, 800, 200), "minutes": (12.0, 3.0), "lr": 4e-4, "disc_width": 16},
+                     "steps": (1200, 800, 200), "minutes": (9.0, 2.5), "lr": 4e-4, "disc_width": 16},
     },
     "full": {
         "paper": {"arch": "paper", "width": 32, "crop": (256, 512), "batch": 8,
@@ -71,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sim_frames", type=int, default=300)
     p.add_argument("--sim_seed", type=int, default=1)
     p.add_argument("--seed", type=int, default=0, help="training seed")
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads per process; 1 on a shared box (2 threads spin-waited 7x slower here)")
     p.add_argument("--nproc", type=int, default=1, help="processes per node (torchrun DDP) for training")
     p.add_argument("--real", type=Path, default=REAL_EXAMPLE, help="unlabelled real frames for stage 3")
     p.add_argument("--out", type=Path, default=MODELS_DIR, help="where the INT8 models and cards go")

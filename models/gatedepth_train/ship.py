@@ -40,7 +40,10 @@ ILLUMINATED_SPREAD_DN = 55
 
 
 def session(path: Path) -> ort.InferenceSession:
-    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    # One thread: on a shared box a spinning 2-thread pool was several times slower (see trainer threads).
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
 
 
 def run_net(sess: ort.InferenceSession, x: np.ndarray, stride: int = 16) -> np.ndarray:
