@@ -175,8 +175,11 @@ static void fill_header(struct gd_ring *r)
 	h->images = GD_RING_IMAGES;
 	h->producer_pid = (uint32_t)getpid();
 	h->reserved0 = 0;
-	for (uint64_t n = 1; n <= GD_RING_SLOTS; n++)
+	/* zero every slot now: the page faults of a fresh mapping happen here, not in the capture loop */
+	for (uint64_t n = 1; n <= GD_RING_SLOTS; n++) {
+		memset((unsigned char *)slot(r, n) + sizeof(_Atomic uint64_t), 0, GD_RING_SLOT_SIZE - sizeof(_Atomic uint64_t));
 		atomic_store_explicit(&slot(r, n)->seqlock, 0, memory_order_relaxed);
+	}
 	atomic_store_explicit(&h->last_seq, 0, memory_order_relaxed);
 	if (getrandom(&session, sizeof(session), GRND_NONBLOCK) != (ssize_t)sizeof(session))
 		session = gd_mono_ns() ^ ((uint64_t)getpid() << 32);
