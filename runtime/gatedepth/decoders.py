@@ -32,12 +32,15 @@ class DecoderUnavailable(RuntimeError):
 
 
 _LSQ_CACHE: dict[str, LeastSquares] = {}
+_LSQ_CACHE_SIZE = 8
 
 
 def least_squares_for(profiles: Profiles, r_min: float = 3.0, r_max: float = 150.0) -> LeastSquares:
-    """Tables take ~1 s to build: keep one solver per calibration id and range."""
+    """Tables take 1-2 s to build: keep one solver per calibration id and range."""
     key = f"{profiles.calibration_id}:{r_min}:{r_max}"
     if key not in _LSQ_CACHE:
+        if len(_LSQ_CACHE) >= _LSQ_CACHE_SIZE:  # ~6 MB each; gate changes keep only recent ones
+            _LSQ_CACHE.pop(next(iter(_LSQ_CACHE)))
         _LSQ_CACHE[key] = LeastSquares(profiles, r_min=r_min, r_max=r_max)
     return _LSQ_CACHE[key]
 

@@ -60,7 +60,7 @@ def _coarse_search(profiles: Profiles, r_min: float, r_max: float, size: int,
 
 
 def build_tables(profiles: Profiles, r_min: float = 3.0, r_max: float = 150.0, step_m: float = 0.002,
-                 coarse_size: int = 256, fine_size: int = 1024, search_step_m: float = 0.1) -> LsqTables:
+                 coarse_size: int = 256, fine_size: int = 1024, search_step_m: float = 0.25) -> LsqTables:
     r = np.arange(r_min, r_max + step_m / 2, step_m)
     c = profiles(r)
     dc = np.gradient(c, step_m, axis=0)

@@ -49,12 +49,15 @@ def default_sensor(path: Path = CALIBRATION_PATH) -> SensorModel:
 _TABLES: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 _TABLE_STEP_M = 0.005
 _TABLE_MAX_M = 250.0
+_TABLE_CACHE_SIZE = 16
 
 
 def profile_values(profiles: Profiles, depth: np.ndarray) -> np.ndarray:
     """C(depth) as (3, H, W) from a cached 5 mm table (exact to << 1 DN); no return -> 0."""
     key = profiles.calibration_id
     if key not in _TABLES:
+        if len(_TABLES) >= _TABLE_CACHE_SIZE:  # gate changes over CAN: keep the most recent few
+            _TABLES.pop(next(iter(_TABLES)))
         _TABLES[key] = tabulate(profiles, _TABLE_MAX_M, _TABLE_STEP_M)
     r, table = _TABLES[key]
     d = np.asarray(depth, dtype=np.float64)
