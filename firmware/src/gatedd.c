@@ -59,7 +59,7 @@ struct daemon {
 	int set_laser_all, set_error;
 	uint64_t published, camera_timeouts;
 	enum gd_status_state reported; /* state of the last GatedStatus sent */
-	int stop;
+	int stop, exit_code;
 };
 
 static void usage(FILE *out)
@@ -278,11 +278,11 @@ static void camera_input(struct daemon *d)
 		}
 	}
 	if (r < 0) {
+		/* the camera is gone: laser off and exit non-zero, so systemd restarts gatedd and reconnects */
 		camera_failed(d, errno == EPIPE ? "control line closed" : strerror(errno));
-		gd_camera_free(d->cam); /* no camera any more: every set is flagged, the stall interlock holds */
-		d->cam = NULL;
-		d->waiting = 0;
-		d->set_error = 1;
+		gd_interlock_laser(d->il, 0, gd_mono_ns());
+		d->exit_code = 1;
+		d->stop = 1;
 	}
 }
 
@@ -471,8 +471,10 @@ static int run(struct daemon *d)
 		}
 		if (ican >= 0 && pfd[ican].revents)
 			can_input(d);
-		if (icam >= 0 && pfd[icam].revents && d->cam)
+		if (icam >= 0 && pfd[icam].revents)
 			camera_input(d);
+		if (d->stop)
+			break;
 		if (pfd[isensor].revents) {
 			drain_timer(d->sensor_tfd);
 			sensor_tick(d);
@@ -487,7 +489,7 @@ static int run(struct daemon *d)
 	gd_log(GD_LOG_NOTICE, "stopped after %llu frame sets (%llu camera timeouts, %llu exposures refused by the budget)",
 	       (unsigned long long)d->published, (unsigned long long)d->camera_timeouts,
 	       (unsigned long long)gd_safety_refused(gd_sequencer_safety(d->seq)));
-	return 0;
+	return d->exit_code;
 }
 
 int main(int argc, char **argv)

@@ -178,6 +178,17 @@ def test_camera_stall_faults_and_recovers(gatedd, tmp_path):
     assert "interlock: camera_stall cleared" in err and "fault -> running" in err
 
 
+def test_camera_gone_exits_nonzero_for_a_restart(gatedd, tmp_path):
+    cam = FakeCamera(tmp_path)
+    proc, ring = start(gatedd, tmp_path, cam, "--autorun", "--vehicle-speed", "30")
+    with RingReader(ring) as r:
+        assert r.wait(3.0) is not None
+    cam.close()  # the control connection closes
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 1
+    assert "camera: control line closed" in err
+
+
 def test_bad_config_flag_is_named(gatedd):
     out = subprocess.run([str(gatedd), "-c", str(HW_DIR / "ecu" / "gatedd.conf"), "--set",
                           "timing.sensor_rate_hz=fast"], capture_output=True, text=True)
