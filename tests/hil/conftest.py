@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from gatedepth import REPO_ROOT
+from gatedepth.gates import default_gates
 from gatedepth.rig.camera_server import FrameSource
 from gatedepth.rig.rig import Rig
 
@@ -19,6 +20,7 @@ TIMINGS: list[tuple[str, float]] = []
 @pytest.fixture(scope="session")
 def source() -> Iterator[FrameSource]:
     src = FrameSource()
+    src.prerender(default_gates())  # renders while the VM boots
     yield src
     src.close()
 

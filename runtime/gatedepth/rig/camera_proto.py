@@ -10,16 +10,19 @@ from pathlib import Path
 from gatedepth import REPO_ROOT
 
 CAMSIM_HEADER = REPO_ROOT / "firmware" / "include" / "gatedepth" / "camera_sim_proto.h"
-_DEFINE = re.compile(r"^#define\s+(GD_CAMSIM_\w+)\s+(.+?)\s*(?:/\*.*)?$", re.M)
+_DEFINE = r"^#define\s+({prefix}\w+)\s+(.+?)\s*(?:/\*.*)?$"
 
 
-def parse_defines(text: str) -> dict[str, int]:
-    """Integer GD_CAMSIM_* defines; each value is a literal or an expression of earlier ones."""
+def parse_defines(text: str, prefix: str = "GD_CAMSIM_") -> dict[str, int]:
+    """Integer defines named prefix*; each value is a literal or an expression of earlier ones
+    (string defines are skipped)."""
     values: dict[str, int] = {}
-    for name, expr in _DEFINE.findall(text):
-        expr = re.sub(r"\b(\d+)[uUlL]+\b", r"\1", expr)
+    for name, expr in re.findall(_DEFINE.format(prefix=prefix), text, re.M):
+        if expr.startswith('"'):
+            continue
+        expr = re.sub(r"\b(0x[0-9a-fA-F]+|\d+)[uUlL]+\b", r"\1", expr)
         if not re.fullmatch(r"[\w\s()*+\-/]+", expr):
-            raise ValueError(f"{CAMSIM_HEADER.name}: {name}: cannot evaluate {expr!r}")
+            raise ValueError(f"{name}: cannot evaluate {expr!r}")
         values[name] = int(eval(expr, {"__builtins__": {}}, dict(values)))  # noqa: S307 - checked above
     return values
 

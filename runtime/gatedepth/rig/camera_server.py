@@ -52,6 +52,7 @@ class Served:
     gates: GatesKey
     host_mono_ns: int  # CLOCK_MONOTONIC (host) when slice 0 was served
     laser: tuple[int, int, int]
+    mixed: bool = False  # the gates changed between its gated slices (must never happen)
 
 
 class FrameSource:
@@ -206,7 +207,12 @@ class CameraServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._sock: socket.socket | None = None
-        self.expose_log: list[tuple[int, int, int, int]] = []  # (host mono ns, seq, k, laser), bounded
+        # (host mono ns the request arrived, seq, k, laser, host mono ns the image was written), bounded
+        self.expose_log: list[tuple[int, int, int, int, int]] = []
+        self._recv_ns = 0
+        self._set_gates: GatesKey = gates_key(self.gates)
+        self._set_config = 0
+        self._mixed = False
         source.prerender(self.gates)
 
     # --- transports -------------------------------------------------------------------------
@@ -278,6 +284,7 @@ class CameraServer:
             if not chunk:
                 return
             buf += chunk
+            self._recv_ns = time.monotonic_ns()
             while b"\n" in buf:
                 raw, buf = buf.split(b"\n", 1)
                 reply = self.handle(raw.decode("ascii", errors="replace").strip())
@@ -326,6 +333,11 @@ class CameraServer:
             scene, _ = self.source.frame_set(key, want)
             self._laser = [0, 0, 0]
             self._current = (seq, scene)
+            self._set_gates = key
+            self._set_config = self.config_id
+            self._mixed = False
+        elif k < 3 and key != getattr(self, "_set_gates", key):
+            self._mixed = True
         cur_seq, scene = getattr(self, "_current", (seq, want))
         if cur_seq != seq:  # a set whose slice 0 we did not see (daemon restart)
             scene, _ = self.source.frame_set(key, want)
@@ -340,16 +352,24 @@ class CameraServer:
         if k == 0:
             self._slice0_ns = now
         if k == 3:
-            self.served[seq] = Served(seq=seq, scene=scene, config_id=self.config_id, gates=key,
+            self.served[seq] = Served(seq=seq, scene=scene, config_id=self._set_config, gates=self._set_gates,
                                       host_mono_ns=getattr(self, "_slice0_ns", now),
-                                      laser=(self._laser[0], self._laser[1], self._laser[2]))
+                                      laser=(self._laser[0], self._laser[1], self._laser[2]),
+                                      mixed=self._mixed)
             if len(self.served) > 20000:
                 for old in sorted(self.served)[:10000]:
                     del self.served[old]
         self.exposures += 1
-        self.expose_log.append((now, seq, k, laser))
+        self.expose_log.append((self._recv_ns or now, seq, k, laser, now))
         if len(self.expose_log) > 50000:
             del self.expose_log[:25000]
+
+    def expose_times(self, seq: int, k: int) -> tuple[int, int] | None:
+        """(request arrived, image written) host CLOCK_MONOTONIC of exposure (seq, k), last one."""
+        for recv, s, kk, _, done in reversed(self.expose_log):
+            if s == seq and kk == k:
+                return recv, done
+        return None
 
     def set_stalled(self, stalled: bool) -> None:
         """Stop answering (camera stall) or resume."""

@@ -34,6 +34,14 @@ from gatedepth.rig.vehicle import VehicleSim
 from gatedepth.rig.vm import RigVm, ShmRegion, VmConfig
 
 GUEST_DIR = Path(__file__).resolve().parent / "guest"
+GATEDD = REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
+# Interlock timeouts in the rig. The ECU's (hw/ecu/gatedd.conf: camera 30 ms, watchdog 20 ms,
+# vehicle 100 ms) assume a dedicated core; here the guest's two CPUs are emulated (TCG) on a
+# host whose two cores also run the camera simulator and the runtime, and scheduling hiccups of
+# 30-100 ms are common, which would flag faults all the time. The logic under test is the
+# same; the budgets the scenarios assert are derived from these values.
+RIG_TIMEOUTS_MS = {"camera_timeout_ms": 250, "watchdog_timeout_ms": 250, "vehicle_timeout_ms": 400}
+RIG_SYNC_LOST_MS = 1000
 GPIO_LINES = ("laser_en", "trigger", "illum_fault")
 CAM_SLOT, RING_SLOT = 0x10, 0x11
 RING_REGION = 64 << 20  # >= GD_RING_TOTAL_SIZE, a power of two (ivshmem)
@@ -150,6 +158,15 @@ class GpioEvents:
                 if len(self.events) > 200000:
                     del self.events[:100000]
                 self.cond.notify_all()
+
+    def guest_clock_offset_ns(self) -> int:
+        """host CLOCK_MONOTONIC - guest CLOCK_MONOTONIC, estimated as the minimum one-way delay of the
+        watcher's reports (each carries the guest time it saw the line; a heartbeat every 0.5 s):
+        an upper bound, tight to the fastest virtio-serial hop (well under 1 ms)."""
+        with self.cond:
+            if not self.events:
+                raise RuntimeError("no gpio watcher reports yet")
+            return min(h - g for h, _, g in self.events)
 
     def value(self) -> int | None:
         with self.cond:
@@ -299,12 +316,41 @@ class Rig:
         self.stop()
 
     # --- the daemon ---------------------------------------------------------------------------
-    def start_daemon(self, args: list[str], binary: Path | None = None) -> None:
+    def key_file(self) -> Path:
+        """The SecOC key shared by gatedd and the CAN tool (made once per rig)."""
+        key = self.work / "secoc.key"
+        if not key.exists():
+            key.write_bytes(os.urandom(16))
+            key.chmod(0o600)
+        return key
+
+    def daemon_args(self, extra: list[str] | None = None) -> list[str]:
+        """gatedd's production config with the rig's interfaces: slcan0, gpio-sim, ivshmem."""
+        args = ["-c", str(REPO_ROOT / "hw" / "ecu" / "gatedd.conf"), "--can", "slcan0",
+                "--gpio", "label:hil-sim", "--ring", self.guest_ring, "--camera", "sim",
+                "--camera-control", self.guest_port("gd.camera"), "--camera-pixels", self.guest_camera_pixels,
+                "--key-file", str(self.key_file()), "--set", f"can.sync_lost_ms={RIG_SYNC_LOST_MS}"]
+        for k, v in RIG_TIMEOUTS_MS.items():
+            args += ["--set", f"interlock.{k}={v}"]
+        return args + (extra or [])
+
+    def start_daemon(self, args: list[str] | None = None, binary: Path | None = None) -> None:
         """gatedd (host-built, run from the read-only host tree) under the guest supervisor."""
         assert self.agent is not None
-        exe = binary or REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
-        cmd = " ".join([str(exe), *args])
+        exe = binary or GATEDD
+        if not exe.exists():
+            raise FileNotFoundError(f"{exe}: build it with `make firmware`")
+        cmd = " ".join([str(exe), *(self.daemon_args() if args is None else args)])
         self.agent.run(f"supervise gatedd {cmd}")
+
+    def tool(self, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+        """`gatedepth can ...` on the tool's CAN line (1), with the rig's key and freshness state."""
+        import sys
+
+        cmd = [sys.executable, "-m", "gatedepth", "can", *args[:1], "--interface", "slcan",
+               "--channel", self.can_channel(1), "--key-file", str(self.key_file()),
+               "--state-file", str(self.work / "tool-freshness.json"), *args[1:]]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
     def daemon_log(self) -> str:
         p = self.work / "gatedd.log"

@@ -1,0 +1,141 @@
+"""The depth runtime as the rig runs it: frame ring -> newest frame set -> decoder -> depth.
+
+A separate process (``python -m gatedepth.rig.depth_runtime``) so that it can be killed and
+restarted mid-run (scenario 7) and so its CPU use is its own. It always takes the newest
+frame set (it is slower than 30 Hz on these cores), counts the ones it skipped and the torn
+reads it discarded, and picks the decoder per frame set from the configuration the set
+carries: the INT8 model bound to those gates, else least squares with a warning.
+
+Output (``--out DIR``): ``results.jsonl``, one line per decoded frame set (seq, session,
+config id, decoder, skipped, torn, stage times, image digests, host CLOCK_MONOTONIC stamps);
+``depth/<session>-<seq>.npy`` (float16 metres) for every ``--save-every``-th result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from gatedepth.decoders import Decoder, LsqDecoder
+from gatedepth.gates import GateConfig
+from gatedepth.rig.ringview import FrameSetCopy, RingView
+
+
+class DecoderChooser:
+    """Model for the gates it is bound to, least squares (with a warning) for any other."""
+
+    def __init__(self, model_path: Path | None) -> None:
+        self.lsq = LsqDecoder()
+        self.model: Decoder | None = None
+        self.model_error = ""
+        self.warned: set[int] = set()
+        if model_path is not None:
+            try:
+                from gatedepth.model_runtime import ModelDecoder
+
+                self.model = ModelDecoder(model_path)
+            except Exception as exc:  # missing file, integrity, onnxruntime: all mean "no model"
+                self.model_error = str(exc)
+
+    def choose(self, gates: GateConfig) -> tuple[str, Decoder]:
+        m = self.model
+        if m is not None and m.matches(gates):  # type: ignore[attr-defined]
+            return "model", m
+        if gates.config_id not in self.warned:
+            self.warned.add(gates.config_id)
+            why = self.model_error or "the model is bound to other gates"
+            warnings.warn(f"config id {gates.config_id}: no INT8 model for gates {gates.as_ring_fields()} "
+                          f"({why}); falling back to least squares", stacklevel=2)
+        return "lsq", self.lsq
+
+
+def digest(images: np.ndarray) -> list[str]:
+    return [hashlib.sha256(np.ascontiguousarray(im).tobytes()).hexdigest()[:16] for im in images]
+
+
+def run(ring: Path, out: Path, model_path: Path | None, save_every: int, duration: float,
+        max_results: int) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "depth").mkdir(exist_ok=True)
+    deadline = time.monotonic() + duration if duration > 0 else float("inf")
+    while not ring.exists():
+        if time.monotonic() > deadline:
+            return 1
+        time.sleep(0.05)
+    view = RingView(ring)
+    chooser = DecoderChooser(model_path)
+    last, session, torn, done = 0, None, 0, 0
+    log = (out / "results.jsonl").open("a", buffering=1)
+    log.write(json.dumps({"event": "start", "pid": os.getpid(), "host_ns": time.monotonic_ns(),
+                          "model": chooser.model is not None, "model_error": chooser.model_error}) + "\n")
+    while time.monotonic() < deadline and (max_results <= 0 or done < max_results):
+        if not view.ready():
+            time.sleep(0.01)
+            continue
+        s = view.session
+        if s != session:  # a restarted daemon: its numbering starts again
+            session, last = s, 0
+        t0 = time.perf_counter()
+        fs, was_torn = view.copy_latest(after=last)
+        if was_torn:
+            torn += 1
+            continue
+        if fs is None:
+            time.sleep(0.002)
+            continue
+        t_read = time.perf_counter()
+        fs = FrameSetCopy(meta=fs.meta, images=fs.images, read_host_ns=fs.read_host_ns,
+                          skipped=fs.meta.seq - last - 1 if last else 0)
+        gates = GateConfig.from_ring_fields(fs.meta.gates, fs.meta.config_id)
+        name, dec = chooser.choose(gates)
+        depth, valid = dec.decode(fs.images[:3], fs.images[3], gates)
+        t_dec = time.perf_counter()
+        depth = np.where(valid, depth, 0.0).astype(np.float32)
+        rec = {
+            "seq": fs.meta.seq, "session": session, "config_id": fs.meta.config_id, "decoder": name,
+            "skipped": fs.skipped, "torn_total": torn, "flags": fs.meta.flags,
+            "vehicle_time_ns": fs.meta.vehicle_time_ns, "read_host_ns": fs.read_host_ns,
+            "done_host_ns": time.monotonic_ns(), "read_s": t_read - t0, "decode_s": t_dec - t_read,
+            "valid_share": float(valid.mean()), "digest": digest(fs.images),
+        }
+        if save_every > 0 and done % save_every == 0:
+            np.save(out / "depth" / f"{session}-{fs.meta.seq}.npy", depth.astype(np.float16))
+            rec["saved"] = True
+        log.write(json.dumps(rec) + "\n")
+        last = fs.meta.seq
+        done += 1
+    log.close()
+    view.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description="decode depth from gatedd's frame ring (newest first)",
+                                epilog="example: python -m gatedepth.rig.depth_runtime --ring "
+                                       "/dev/shm/gatedepth-ring --out out/rt --save-every 10")
+    p.add_argument("--ring", type=Path, required=True, help="ring file (/dev/shm/NAME)")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--model", type=Path, default=None, help="INT8 ONNX model (its .json card beside it)")
+    p.add_argument("--save-every", type=int, default=10, help="save every Nth depth map (0: none)")
+    p.add_argument("--duration", type=float, default=0.0, help="seconds (0: until killed)")
+    p.add_argument("--max-results", type=int, default=0)
+    p.add_argument("--nice", type=int, default=10, help="lower priority than the capture path")
+    a = p.parse_args(argv)
+    if a.nice:
+        os.nice(a.nice)
+    warnings.simplefilter("always")
+    warnings.showwarning = lambda msg, *_, **__: print(f"depth runtime: warning: {msg}", file=sys.stderr,
+                                                       flush=True)
+    return run(a.ring, a.out, a.model, a.save_every, a.duration, a.max_results)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,343 @@
+"""The HIL scenarios of issue 5 on one VM boot: the real gatedd in the rig VM (slcan0, gpio-sim,
+ivshmem), the simulated camera and vehicle on the host, the depth runtime as its own process.
+
+The scenarios run in file order and share the daemon: each leaves it running, configured and
+synced (scenario 8 restarts it and ends configured again).
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from gatedepth.gates import GateConfig, SliceGate, default_gates
+from gatedepth.metrics import compute_metrics
+from gatedepth.model_runtime import DEFAULT_MODEL
+from gatedepth.rig.camera_server import gates_key
+from gatedepth.rig.rig import RIG_SYNC_LOST_MS, RIG_TIMEOUTS_MS, Rig
+from gatedepth.rig.ringview import RingAuditor, RingView
+from helpers import (
+    FAULT_CAMERA_STALL,
+    FAULT_STANDSTILL,
+    FAULT_SYNC_LOST,
+    RuntimeProc,
+    expected_digest,
+    statuses,
+    truth_depth,
+    wait_status,
+)
+
+pytestmark = pytest.mark.hil
+
+FLAG_SYNCED, FLAG_LASER_ON = 0x1, 0x2
+STATE_STANDBY, STATE_RUNNING, STATE_FAULT = 0, 2, 4
+SYNC_SYNCED, SYNC_LOST = 1, 2
+# Measured in this rig (least squares on the simulated night drive, 3-150 m, pixels with an
+# estimate): MAE 2.0-2.4 m per frame set; the INT8 model, when shipped, is far better. A broken
+# chain (wrong gates, torn or shifted images, wrong profiles) gives > 8 m.
+MAE_LIMIT_M = 3.5
+# Vehicle time of a frame set vs the simulator's true vehicle time at the frame set's guest
+# CLOCK_MONOTONIC stamp, mapped to the host clock (rig.gpio.guest_clock_offset_ns, < 1 ms). The
+# error is the daemon's CanTSyn error: SYNC/FUP cross slcan (~1.6 ms round trip) and must be
+# time-stamped at reception; 20 ms leaves room for TCG scheduling on a loaded 2-core host.
+SYNC_ERROR_BOUND_NS = 20_000_000
+STEADY_FRAME_SETS = 300
+NEW_GATES = GateConfig(slices=(SliceGate(142, 259, 101, 500), SliceGate(387, 460, 324, 630),
+                               SliceGate(614, 749, 245, 1270)), config_id=42)
+
+
+def model_path() -> object:
+    return DEFAULT_MODEL if DEFAULT_MODEL.exists() else None
+
+
+@pytest.fixture(scope="module")
+def ring(rig: Rig) -> Iterator[RingAuditor]:
+    rig.source.wait_ready(rig.camera.gates)
+    rig.source.wait_ready(NEW_GATES)  # scenario 2's gates: rendered before capture starts
+    rig.source.prerender(rig.camera.gates)
+    t = time.time()
+    rig.start_daemon()
+    wait_status(rig, lambda st: st["State"] == STATE_STANDBY, 30, since=t)
+    r = rig.tool("mode", "run")
+    assert r.returncode == 0, r.stdout + r.stderr
+    deadline = time.monotonic() + 30
+    while not rig.ring_path.exists() or rig.ring_path.stat().st_size == 0:
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    auditor = RingAuditor(RingView(rig.ring_path)).start()
+    yield auditor
+    auditor.stop()
+
+
+@pytest.fixture(scope="module")
+def runtime(rig: Rig, ring: RingAuditor) -> Iterator[RuntimeProc]:
+    out = rig.work / "runtime"
+    shutil.rmtree(out, ignore_errors=True)
+    rt = RuntimeProc(rig, out, model_path()).start()
+    yield rt
+    rt.stop()
+
+
+def vehicle_time_error_ns(rig: Rig, meta: object) -> int:
+    """Frame set's vehicle time minus the simulator's true vehicle time at its guest mono stamp."""
+    host_ns = meta.mono_time_ns + rig.gpio.guest_clock_offset_ns()  # type: ignore[attr-defined]
+    return meta.vehicle_time_ns - rig.vehicle.true_time_ns(host_ns)  # type: ignore[attr-defined]
+
+
+def wait_frames(ring: RingAuditor, count: int, timeout: float, pred: object = None) -> list[int]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        seqs = [n for n in ring.seqs() if pred is None or pred(ring.meta(n))]  # type: ignore[operator]
+        if len(seqs) >= count:
+            return seqs
+        time.sleep(0.1)
+    raise TimeoutError(f"fewer than {count} matching frame sets in {timeout} s (have {len(ring.seqs())})")
+
+
+def test_1_steady_run_every_frame_set_in_order_depth_and_vehicle_time(rig: Rig, ring: RingAuditor,
+                                                                       runtime: RuntimeProc) -> None:
+    seqs = wait_frames(ring, STEADY_FRAME_SETS, 120)
+    # Every frame set published, in order, no gap (the auditor reads every slot header).
+    assert seqs == list(range(seqs[0], seqs[-1] + 1)), "gap in the published frame sets"
+    assert ring.log.missed == 0 and ring.log.regressions == []
+    assert len(ring.log.sessions) == 1
+    for n in seqs:
+        served = rig.camera.served[n]
+        meta = ring.meta(n)
+        assert meta.seq == n and meta.config_id == served.config_id == 1
+        assert meta.gates == served.gates == gates_key(default_gates())
+    # Vehicle time: synced, and inside the window of the simulator's true time.
+    steady = seqs[30:]  # after the first SYNC/FUP pairs
+    errs = []
+    for n in steady:
+        meta = ring.meta(n)
+        assert meta.flags & FLAG_SYNCED and meta.flags & FLAG_LASER_ON, (n, meta.flags)
+        errs.append(vehicle_time_error_ns(rig, meta))
+    e_ms = np.array(errs) / 1e6
+    print(f"vehicle time error [ms]: median {np.median(e_ms):.1f}, min {e_ms.min():.1f}, "
+          f"max {e_ms.max():.1f} over {len(errs)} frame sets (bound +-{SYNC_ERROR_BOUND_NS / 1e6:.0f})")
+    assert np.abs(e_ms).max() * 1e6 <= SYNC_ERROR_BOUND_NS
+
+    # The runtime decodes the newest, counts what it skipped, never uses a torn read.
+    res = runtime.wait_results(20, 120)
+    res = [r for r in res if r["seq"] <= seqs[-1]]
+    got = [r["seq"] for r in res]
+    assert got == sorted(set(got)), "runtime went backwards or repeated a frame set"
+    for prev, cur in zip(res, res[1:], strict=False):
+        assert cur["skipped"] == cur["seq"] - prev["seq"] - 1
+    skipped = sum(r["skipped"] for r in res[1:])
+    print(f"runtime: {len(res)} decoded, {skipped} skipped, {res[-1]['torn_total']} torn reads discarded, "
+          f"decode {np.median([r['decode_s'] for r in res]) * 1e3:.0f} ms median")
+    for r in res:
+        want = expected_digest(rig, rig.camera.served[r["seq"]])
+        assert r["digest"] == want, f"torn or wrong images in frame set {r['seq']}"
+    # Depth against the simulated scene's ground truth.
+    maes = []
+    for r in res:
+        if not r.get("saved"):
+            continue
+        depth = np.load(rig.work / "runtime" / "depth" / f"{r['session']}-{r['seq']}.npy").astype(np.float32)
+        m = compute_metrics(depth, truth_depth(rig, rig.camera.served[r["seq"]]))
+        maes.append(m["mae"])
+    print(f"depth MAE per saved frame set [m]: {np.round(maes, 2).tolist()} (limit {MAE_LIMIT_M})")
+    assert maes and float(np.mean(maes)) < MAE_LIMIT_M
+
+
+def test_2_configure_gate_delays_over_can_takes_effect_at_a_boundary(rig: Rig, ring: RingAuditor,
+                                                                      runtime: RuntimeProc) -> None:
+    rig.source.wait_ready(NEW_GATES)
+    shutil.copy(rig.work / "tool-freshness.json", rig.work / "tool-freshness-old.json")  # for scenario 3
+    slices = [f"{int(s.delay_ns)}:{int(s.gate_width_ns)}:{int(s.pulse_width_ns)}:{s.pulse_count}"
+              for s in NEW_GATES.slices]
+    r = rig.tool("configure", "--config-id", "42", *sum([["--slice", s] for s in slices], []))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "ack" in (r.stdout + r.stderr).lower()
+    new = wait_frames(ring, 10, 30, lambda m: m is not None and m.config_id == 42)
+    first = new[0]
+    before = ring.meta(first - 1)
+    assert before is not None and before.config_id == 1  # the set before ran the old plan whole
+    for n in new:
+        meta = ring.meta(n)
+        assert meta.gates == gates_key(NEW_GATES)
+        assert rig.camera.served[n].gates == gates_key(NEW_GATES)
+    # The camera was reprogrammed after the old set's last gated slice and before the new set's
+    # first: at a frame-set boundary (during the laser-off ambient exposure is allowed).
+    prog_ns = next(ns for cid, _, ns in rig.camera.programs if cid == 42)
+    log = rig.camera.expose_log
+    last_old = max(e[0] for e in log if e[1] == first - 1 and e[2] == 2)
+    first_new = min(e[0] for e in log if e[1] == first and e[2] == 0)
+    assert last_old <= prog_ns <= first_new
+    assert rig.camera.served[first - 1].gates == gates_key(default_gates())
+    assert not any(s.mixed for s in rig.camera.served.values())
+    # The slices really changed: the delays shift every profile by 4.5 m.
+    s_new = rig.camera.served[first]
+    _, fs_new = rig.source.frame_set(s_new.gates, s_new.scene)
+    _, fs_old = rig.source.frame_set(gates_key(default_gates()), s_new.scene)
+    assert np.abs(fs_new[:3].astype(np.int32) - fs_old[:3]).mean() > 5.0
+    # The runtime saw the new id; there is no model for these gates -> least squares + warning.
+    res = runtime.wait_results(1, 60, lambda rec: rec["config_id"] == 42)
+    assert all(rec["decoder"] == "lsq" for rec in res)
+    assert "config id 42" in runtime.stderr() and "least squares" in runtime.stderr()
+    old = [rec for rec in runtime.results() if rec["config_id"] == 1]
+    want_old = "model" if model_path() is not None else "lsq"
+    assert old and all(rec["decoder"] == want_old for rec in old)
+    wait_status(rig, lambda st: st["ConfigId"] == 42, 5)
+
+
+@pytest.mark.parametrize("case, want", [
+    ("out_of_range", "out_of_range"), ("over_budget", "safety_budget"),
+    ("wrong_mac", "authentication"), ("replay", "replay"),
+])
+def test_3_rejected_configuration_nack_with_reason_nothing_changes(rig: Rig, ring: RingAuditor,
+                                                                    case: str, want: str) -> None:
+    good = ["142:259:101:500", "387:460:324:630", "614:749:245:1270"]
+    slices = {
+        "out_of_range": ["2500:259:101:500", *good[1:]],  # delay beyond timing.max_delay_ns
+        "over_budget": ["142:259:101:1900", "387:460:324:1900", "614:749:245:1900"],  # > 4000 pulses/set
+        "wrong_mac": good, "replay": good,
+    }[case]
+    args = ["configure", "--config-id", "77", *sum([["--slice", s] for s in slices], [])]
+    if case == "wrong_mac":
+        bad = rig.work / "wrong.key"
+        bad.write_bytes(bytes(16))
+        bad.chmod(0o600)
+        r = _tool_with(rig, args, key=bad, state=rig.work / "wrong-freshness.json")
+    elif case == "replay":
+        # The tool's state as it was before scenario 2: freshness values already accepted.
+        r = _tool_with(rig, args, state=rig.work / "tool-freshness-old.json")
+    else:
+        r = rig.tool(*args)
+    out = r.stdout + r.stderr
+    assert r.returncode != 0, out
+    assert want in out, out
+    programs = len(rig.camera.programs)
+    t = time.time()
+    time.sleep(0.5)
+    n = ring.seqs()[-1]
+    assert ring.meta(n).config_id == 42
+    assert len(rig.camera.programs) == programs
+    assert all(st["ConfigId"] == 42 for _, st in statuses(rig, t))
+
+
+def _tool_with(rig: Rig, args: list[str], key: object = None, state: object = None) -> object:
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "gatedepth", "can", args[0], "--interface", "slcan",
+           "--channel", rig.can_channel(1), "--key-file", str(key or rig.key_file()),
+           "--state-file", str(state or rig.work / "tool-freshness.json"), *args[1:]]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+
+
+def test_4_camera_stall_laser_low_within_budget_fault_then_recovery(rig: Rig, ring: RingAuditor) -> None:
+    # The rig's camera timeout, plus the daemon's detection (1 ms monitor), the watcher's 0.5 ms
+    # poll and the virtio hop, plus up to ~0.1 s of TCG scheduling delay on a loaded host.
+    budget_ns = (RIG_TIMEOUTS_MS["camera_timeout_ms"] + 100) * 1_000_000
+    rig.gpio.wait_value(1, 10, after_ns=time.monotonic_ns())  # firing before the stall
+    t_wall = time.time()
+    t0 = time.monotonic_ns()
+    rig.camera.set_stalled(True)
+    try:
+        time.sleep((budget_ns / 1e9) + 0.5)
+        ev = rig.gpio.since(t0)
+        highs = [e for e in ev if e[1] == 1]
+        lows = [e for e in ev if e[1] == 0]
+        assert lows, "laser line never went low"
+        t_low = lows[0][0] if not highs else min(e[0] for e in lows if e[0] > highs[-1][0])
+        print(f"camera stall -> laser line low after {(t_low - t0) / 1e6:.1f} ms "
+              f"(budget {budget_ns / 1e6:.0f} ms)")
+        assert t_low - t0 <= budget_ns
+        assert rig.gpio.value() == 0
+        wait_status(rig, lambda st: st["FaultBits"] & FAULT_CAMERA_STALL and st["LaserOn"] == 0
+                    and st["State"] == STATE_FAULT, 2, since=t_wall)
+    finally:
+        rig.camera.set_stalled(False)
+    t1 = time.time()
+    wait_status(rig, lambda st: not st["FaultBits"] & FAULT_CAMERA_STALL and st["State"] == STATE_RUNNING
+                and st["LaserOn"] == 1, 10, since=t1)
+    rig.gpio.wait_value(1, 5, after_ns=time.monotonic_ns() - 10**9)
+    n = ring.seqs()[-1]
+    wait_frames(ring, 1, 10, lambda m: m is not None and m.seq > n + 5 and m.flags & FLAG_LASER_ON)
+
+
+def test_5_standstill_laser_off_moving_laser_back(rig: Rig, ring: RingAuditor) -> None:
+    t = time.time()
+    rig.vehicle.set_speed(0.0)
+    try:
+        wait_status(rig, lambda st: st["FaultBits"] & FAULT_STANDSTILL and st["LaserOn"] == 0, 3, since=t)
+        time.sleep(0.3)
+        t0 = time.monotonic_ns()
+        n0 = ring.seqs()[-1]
+        time.sleep(1.0)
+        assert all(e[1] == 0 for e in rig.gpio.since(t0)) and rig.gpio.value() == 0
+        off = [ring.meta(n) for n in ring.seqs() if n > n0]
+        assert off and all(not m.flags & FLAG_LASER_ON for m in off)
+        assert all(rig.camera.served[m.seq].laser == (0, 0, 0) for m in off if m.seq in rig.camera.served)
+    finally:
+        rig.vehicle.set_speed(36.0)
+    t1 = time.time()
+    wait_status(rig, lambda st: not st["FaultBits"] & FAULT_STANDSTILL and st["LaserOn"] == 1, 3, since=t1)
+    rig.gpio.wait_value(1, 3, after_ns=time.monotonic_ns() - 5 * 10**8)
+
+
+def test_6_time_sync_lost_frames_unsynced_regained_synced(rig: Rig, ring: RingAuditor) -> None:
+    t = time.time()
+    rig.vehicle.set_sync(False)
+    try:
+        wait_status(rig, lambda st: st["SyncState"] == SYNC_LOST and st["FaultBits"] & FAULT_SYNC_LOST,
+                    RIG_SYNC_LOST_MS / 1000 + 3, since=t)
+        n0 = ring.seqs()[-1]
+        wait_frames(ring, 5, 5, lambda m: m is not None and m.seq > n0)
+        lost = [ring.meta(n) for n in ring.seqs() if n > n0 + 1]  # n0 + 1 may have started synced
+        assert all(not m.flags & FLAG_SYNCED for m in lost), [(m.seq, m.flags) for m in lost]
+        assert all(m.flags & FLAG_LASER_ON for m in lost)  # time sync alone does not stop the laser
+    finally:
+        rig.vehicle.set_sync(True)
+    t1 = time.time()
+    wait_status(rig, lambda st: st["SyncState"] == SYNC_SYNCED, 5, since=t1)
+    n1 = ring.seqs()[-1]
+    got = wait_frames(ring, 5, 5, lambda m: m is not None and m.seq > n1 and m.flags & FLAG_SYNCED)
+    assert abs(vehicle_time_error_ns(rig, ring.meta(got[-1]))) <= SYNC_ERROR_BOUND_NS
+
+
+def test_7_runtime_killed_daemon_never_stalls_runtime_resumes_newest(rig: Rig, ring: RingAuditor,
+                                                                     runtime: RuntimeProc) -> None:
+    runtime.wait_results(1, 30)
+    n0 = ring.seqs()[-1]
+    runtime.kill()
+    time.sleep(2.0)
+    n_dead = ring.seqs()[-1]
+    assert n_dead - n0 >= 20, "daemon stalled while the runtime was dead"
+    before = len(runtime.results())
+    last_at_restart = RingView(rig.ring_path).last_seq
+    runtime.start()
+    res = runtime.wait_results(before + 3, 60)[before:]
+    assert res[0]["seq"] >= last_at_restart  # the newest, not the stale slots
+    assert res[0]["skipped"] == 0
+    seqs = ring.seqs()
+    assert seqs == list(range(seqs[0], seqs[-1] + 1)) and ring.log.missed == 0
+
+
+def test_8_daemon_killed_supervisor_restarts_in_standby_laser_off_until_configured(
+        rig: Rig, ring: RingAuditor) -> None:
+    sessions = len(ring.log.sessions)
+    t = time.time()
+    rig.agent.run("kill_child gatedd 9")
+    t0 = time.monotonic_ns()
+    wait_status(rig, lambda st: st["State"] == STATE_STANDBY and st["LaserOn"] == 0, 15, since=t + 0.3)
+    assert "exited" in rig.daemon_log() and rig.daemon_log().count("RIG: start gatedd") >= 2
+    time.sleep(1.0)
+    assert rig.gpio.value() == 0
+    assert all(e[1] == 0 for e in rig.gpio.since(t0 + 5 * 10**8))
+    assert all(st["State"] == STATE_STANDBY for _, st in statuses(rig, time.time() - 0.8))
+    r = rig.tool("mode", "run")
+    assert r.returncode == 0, r.stdout + r.stderr
+    wait_status(rig, lambda st: st["State"] == STATE_RUNNING and st["LaserOn"] == 1, 10)
+    rig.gpio.wait_value(1, 5, after_ns=time.monotonic_ns() - 10**9)
+    deadline = time.monotonic() + 20
+    while len(ring.log.sessions) == sessions or len(ring.seqs()) < 10:
+        assert time.monotonic() < deadline, "no frame sets from the restarted daemon"
+        time.sleep(0.2)
