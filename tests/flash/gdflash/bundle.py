@@ -36,6 +36,7 @@ class BundleInputs:
     wheels: list[Path] = field(default_factory=list)
     versions: dict[str, str] = field(default_factory=dict)  # extra "component=version" lines
     extra_files: dict[str, Path] = field(default_factory=dict)  # slot path -> source (tests)
+    compatible: str = COMPATIBLE
 
 
 def sha256_file(path: Path) -> str:
@@ -91,7 +92,7 @@ def wheel_versions(wheels: list[Path]) -> dict[str, str]:
 def manifest_text(inputs: BundleInputs, tree: Path, image: tuple[int, str] | None) -> str:
     lines = [
         "format=gdbundle-1",
-        f"compatible={COMPATIBLE}",
+        f"compatible={inputs.compatible}",
         f"version={inputs.version}",
         f"built={dt.datetime.now(dt.UTC).strftime('%Y-%m-%dT%H:%M:%SZ')}",
     ]
@@ -223,3 +224,28 @@ def gatedd_version(gatedd: Path) -> str:
         return "unknown"
     line = (proc.stdout or proc.stderr).strip().splitlines()
     return line[0].strip() if proc.returncode == 0 and line else "unknown"
+
+
+def extract_image(path: Path, out: Path) -> Path:
+    """The bundle's slot image as a file (for inspection; the ECU streams it instead)."""
+    parts = read_parts(path)
+    with path.open("rb") as src, out.open("wb") as dst:
+        src.seek(parts.image_offset)
+        left = parts.image_size
+        while left:
+            chunk = src.read(min(left, 1 << 22))
+            if not chunk:
+                raise FlashError(f"{path} is truncated: image ends {left} bytes early")
+            dst.write(chunk)
+            left -= len(chunk)
+    return out
+
+
+def extract_file(path: Path, slot_path: str, out: Path, work: Path) -> Path:
+    """One file of the bundle's slot, read out of the ext4 image with debugfs (no mount)."""
+    image = extract_image(path, work / "slot.ext4")
+    run(["debugfs", "-R", f"dump -p /{slot_path} {out}", str(image)])
+    image.unlink()
+    if not out.exists():
+        raise FlashError(f"{path} has no {slot_path} in its slot image")
+    return out

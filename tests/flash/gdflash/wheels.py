@@ -48,7 +48,8 @@ def runtime_requirements() -> list[str]:
 def fetch(requirements: list[str] | None = None, cache: Path = CACHE) -> WheelSet:
     """Download (once, cached by the requirement list) the aarch64 wheel closure."""
     reqs = requirements if requirements is not None else runtime_requirements()
-    key = hashlib.sha256("\n".join(reqs + list(PLATFORMS)).encode()).hexdigest()[:12]
+    lock = (REPO / "runtime" / "requirements.lock").read_text()
+    key = hashlib.sha256("\n".join([*reqs, *PLATFORMS, lock]).encode()).hexdigest()[:12]
     folder = cache / f"wheels-aarch64-{key}"
     report = folder / "failed.txt"
     if (folder / "done").exists():
@@ -61,6 +62,8 @@ def fetch(requirements: list[str] | None = None, cache: Path = CACHE) -> WheelSe
     folder.mkdir(parents=True)
     ws = WheelSet(folder)
     platform_args = [a for p in PLATFORMS for a in ("--platform", p)]
+    # Transitive dependencies get the locked versions too (else numpy resolves twice).
+    constraints = ["-c", str(REPO / "runtime" / "requirements.lock")]
     for req in reqs:
         cmd = [
             sys.executable,
@@ -73,6 +76,7 @@ def fetch(requirements: list[str] | None = None, cache: Path = CACHE) -> WheelSe
             "--only-binary=:all:",
             "--python-version",
             PYTHON_VERSION,
+            *constraints,
             "-d",
             str(folder),
             req,

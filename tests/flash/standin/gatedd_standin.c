@@ -79,6 +79,10 @@ int main(int argc, char **argv)
 			chip_name = argv[++i];
 		} else if (!strcmp(argv[i], "--laser-line") && i + 1 < argc) {
 			laser_offset = (unsigned)strtoul(argv[++i], NULL, 10);
+		} else if (!strcmp(argv[i], "--set") && i + 1 < argc) {
+			const char *kv = argv[++i];
+			if (!strncmp(kv, "gpio.laser_enable=", 18))
+				laser_offset = (unsigned)strtoul(kv + 18, NULL, 10);
 		} else if (!strcmp(argv[i], "--config") && i + 1 < argc) {
 			i++; /* the real daemon reads it; the stand-in has nothing to configure */
 		} else {

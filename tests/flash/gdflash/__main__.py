@@ -1,0 +1,5 @@
+import sys
+
+from gdflash.cli import main
+
+sys.exit(main())

@@ -1,0 +1,213 @@
+"""A/B update of the emulated arm64 ECU: every test starts from a factory-fresh disk (slot A holds
+v1.0.0 and is good, slot B is empty) and boots Debian's arm64 kernel under QEMU as often as the
+scenario needs; a "power cut" is SIGKILL to QEMU when the console shows a chosen phase."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import FlashEnv, unit_test_programs
+from gdflash import bundle, cli, disk, pki
+from gdflash.ecu import Boot, Ecu
+
+LAYOUT = disk.Layout()
+INSTALL = "ecu-install /mnt/bundles/{} && touch /run/gatedepth/reboot"
+
+
+def state(vm: Ecu) -> dict[str, str]:
+    s = disk.read_state(vm.disk, LAYOUT)
+    assert s is not None, "no valid boot-state copy on the disk"
+    return s
+
+
+def running(boot: Boot) -> tuple[str, str]:
+    line = boot.marker("ECU-RUNNING")
+    assert line, f"the ECU never reached a running slot:\n{boot.text[-3000:]}"
+    m = re.search(r"slot=(\w) mode=\w+ version=(\S+)", line)
+    assert m, line
+    return m.group(1), m.group(2)
+
+
+def assert_consistent(boot: Boot, slot: str, version: str) -> None:
+    """The running slot is exactly one bundle's content: every file matches its manifest."""
+    assert running(boot) == (slot, version), boot.markers()
+    line = boot.marker("ECU-SLOT")
+    assert line and line.startswith(f"ECU-SLOT consistent slot={slot} version={version}"), boot.markers()
+    assert boot.marker("ECU-HEALTH ok"), boot.markers()
+
+
+def test_install_boots_new_slot_and_marks_it_good_after_health_check(flash_env: FlashEnv, ecu_vm: Ecu):
+    first = ecu_vm.boot(job=INSTALL.format("v2.gdb"))
+    assert first.marker("ECU-INSTALL ok slot=B version=2.0.0"), first.markers()
+    s = state(ecu_vm)
+    assert (s["primary"], s["A"], s["B"], s["attempts"]) == ("B", "good", "trying", "2")
+    second = ecu_vm.boot(job="ecu-verify-slot; echo site=$(cat /data/etc/site-id); ls /opt/gatedepth/wheels")
+    assert second.marker("ECU-BOOT slot=B mode=trying"), second.markers()
+    health = second.marker("ECU-HEALTH ok")
+    assert health and "laser=held-low" in health and "status_frames=5" in health, second.markers()
+    assert second.marker("ECU-MARK good slot=B"), second.markers()
+    assert_consistent(second, "B", "2.0.0")
+    assert "site=site-7f3a" in second.text, "data partition (site configuration) did not survive the update"
+    assert "onnxruntime-1.23.2" in second.text and "gatedepth-0.1.0-py3-none-any.whl" in second.text
+    s = state(ecu_vm)
+    assert (s["primary"], s["A"], s["B"]) == ("B", "good", "good")
+
+
+def test_bundle_whose_daemon_fails_health_check_rolls_back(ecu_vm: Ecu):
+    first = ecu_vm.boot(
+        job="ecu-install --attempts 1 /mnt/bundles/laser-on.gdb && touch /run/gatedepth/reboot"
+    )
+    assert first.marker("ECU-INSTALL ok slot=B"), first.markers()
+    trial = ecu_vm.boot()
+    assert trial.marker("ECU-BOOT slot=B mode=trying"), trial.markers()
+    fail = trial.marker("ECU-HEALTH fail")
+    assert fail and "LaserOn=1" in fail, trial.markers()
+    assert trial.marker("ECU-ROLLBACK slot=B"), trial.markers()
+    assert not trial.marker("ECU-MARK good"), trial.markers()
+    after = ecu_vm.boot(job="ecu-verify-slot")
+    assert after.marker("ECU-BOOT slot=A mode=fallback"), after.markers()
+    assert_consistent(after, "A", "1.0.0")
+    s = state(ecu_vm)
+    assert (s["primary"], s["A"], s["B"]) == ("A", "good", "bad")
+
+
+REFUSED = {
+    "unsigned.gdb": "is unsigned",
+    "rogue.gdb": "does not verify",
+    "tampered-manifest.gdb": "does not verify",
+    "tampered-image.gdb": "image hash",
+    "truncated.gdb": "image hash",
+    "other-ecu.gdb": "bundle is for 'some-other-ecu'",
+}
+
+
+def test_unsigned_tampered_and_foreign_bundles_are_refused_before_any_write(flash_env: FlashEnv, ecu_vm: Ecu):
+    before = state(ecu_vm)
+    slot_b = disk.slot_sha256(ecu_vm.disk, LAYOUT, "B", 16 << 20)
+    job = "\n".join(f"echo '== {name}'; ecu-install /mnt/bundles/{name}; echo \"rc=$?\"" for name in REFUSED)
+    boot = ecu_vm.boot(job=job)
+    out = boot.text
+    for name, reason in REFUSED.items():
+        section = out.split(f"== {name}", 1)[1].split("== ", 1)[0]
+        assert "ECU-INSTALL refused" in section and reason in section, f"{name}:\n{section}"
+        assert "rc=1" in section and "ECU-PHASE mark-inactive" not in section, section
+    assert state(ecu_vm) == before, "a refused bundle changed the boot state"
+    assert disk.slot_sha256(ecu_vm.disk, LAYOUT, "B", 16 << 20) == slot_b, "a refused bundle wrote slot B"
+
+
+def test_power_cut_during_write_keeps_old_slot_and_a_later_install_works(ecu_vm: Ecu):
+    cut = ecu_vm.boot(
+        job="GD_FLASH_PAUSE=write " + INSTALL.format("v3.gdb"), kill_at="ECU-PAUSED phase=write"
+    )
+    assert cut.killed_at, cut.markers()
+    s = state(ecu_vm)
+    assert (s["primary"], s["A"], s["B"]) == ("A", "good", "bad"), "half-written slot must be marked bad"
+    after = ecu_vm.boot(job="ecu-verify-slot; " + INSTALL.format("v3.gdb"))
+    assert after.marker("ECU-BOOT slot=A mode=good"), after.markers()
+    assert_consistent(after, "A", "1.0.0")
+    assert after.marker("ECU-INSTALL ok slot=B version=3.0.0"), after.markers()
+
+
+def test_power_cut_during_boot_state_switch_keeps_old_slot(ecu_vm: Ecu):
+    cut = ecu_vm.boot(
+        job="GD_FLASH_PAUSE=switch " + INSTALL.format("v3.gdb"), kill_at="ECU-PAUSED phase=switch"
+    )
+    assert cut.killed_at and cut.marker("ECU-PHASE switch"), cut.markers()
+    s = state(ecu_vm)
+    torn_copy = 1 - int(s["copy"])
+    with ecu_vm.disk.open("rb") as f:
+        f.seek(LAYOUT.partitions()[0][0] + torn_copy * disk.SECTOR)
+        torn = f.read(64)
+    assert torn.startswith(f"GDBS1 gen={int(s['gen']) + 1} primar".encode()), torn  # the cut-off write
+    assert (s["primary"], s["A"], s["B"]) == ("A", "good", "bad")
+    after = ecu_vm.boot(job="ecu-verify-slot")
+    assert after.marker("ECU-BOOT slot=A mode=good"), after.markers()
+    assert_consistent(after, "A", "1.0.0")
+
+
+def test_power_cuts_after_switch_and_during_first_boot_end_in_the_complete_new_slot(ecu_vm: Ecu):
+    cut = ecu_vm.boot(job=INSTALL.format("v3.gdb") + "; sleep 600", kill_at="ECU-PHASE switched")
+    assert cut.killed_at, cut.markers()
+    s = state(ecu_vm)
+    assert (s["primary"], s["B"], s["attempts"]) == ("B", "trying", "2"), s
+    first = ecu_vm.boot(pause="firstboot", kill_at="ECU-PAUSED phase=firstboot")
+    assert first.killed_at and first.marker("ECU-BOOT slot=B mode=trying"), first.markers()
+    s = state(ecu_vm)
+    assert (s["primary"], s["B"], s["attempts"]) == ("B", "trying", "1"), "the cut boot used up one attempt"
+    after = ecu_vm.boot(job="ecu-verify-slot")
+    assert after.marker("ECU-BOOT slot=B mode=trying"), after.markers()
+    assert after.marker("ECU-MARK good slot=B"), after.markers()
+    assert_consistent(after, "B", "3.0.0")
+    s = state(ecu_vm)
+    assert (s["primary"], s["A"], s["B"]) == ("B", "good", "good")
+
+
+def test_aarch64_gatedd_unit_tests_pass_on_the_emulated_ecu(flash_env: FlashEnv, ecu_vm: Ecu, tmp_path: Path):
+    programs = unit_test_programs()
+    if not programs:
+        pytest.skip("no build/firmware/aarch64/tests/test_* (make firmware-all builds them)")
+    for p in programs:  # hard links into the read-only share the ECU sees
+        link = flash_env.bundles / f"unit-{p.name}"
+        link.unlink(missing_ok=True)
+        link.hardlink_to(p)
+    job = (
+        "cd /tmp; for t in /mnt/bundles/unit-test_*; do CMOCKA_MESSAGE_OUTPUT=stdout $t >/tmp/out 2>&1; "
+        "echo \"UNIT $(basename $t) rc=$? ok=$(grep -c '^\\[       OK \\]' /tmp/out)\"; done"
+    )
+    boot = ecu_vm.boot(job=job, timeout=400)
+    results = re.findall(r"UNIT unit-(\S+) rc=(\d+) ok=(\d+)", boot.text)
+    assert len(results) == len(programs), boot.text[-3000:]
+    failed = [name for name, rc, _ in results if rc != "0"]
+    assert not failed, f"aarch64 unit tests failed on the ECU: {failed}"
+    assert sum(int(ok) for _, _, ok in results) > 0
+
+
+def test_bundle_manifest_pins_every_file_and_the_signature_covers_it(flash_env: FlashEnv):
+    path = flash_env.path("v2.gdb")
+    parts = bundle.read_parts(path)
+    meta = bundle.parse_manifest(parts.manifest.decode())
+    assert meta["compatible"] == "gatedepth-ecu-aarch64" and meta["version"] == "2.0.0"
+    assert meta["wheel.numpy"] == "2.2.6" and meta["wheel.onnxruntime"] == "1.23.2"
+    assert "bin/gatedd" in meta["files"] and "hw/can/gatedepth.dbc" in meta["files"]
+    assert "hw/update/ecu-app-start" in meta["files"] and any(f.startswith("wheels/") for f in meta["files"])
+    with path.open("rb") as f:
+        f.seek(parts.image_offset)
+        image = f.read(parts.image_size)
+    import hashlib
+
+    assert hashlib.sha256(image).hexdigest() == meta["image_sha256"]
+    work = flash_env.root / "sigcheck"
+    work.mkdir(exist_ok=True)
+    (work / "m").write_bytes(parts.manifest)
+    (work / "s").write_bytes(parts.signature)
+    assert pki.verify(work / "m", work / "s", flash_env.keys.ca_cert)
+    (work / "m").write_bytes(parts.manifest.replace(b"version=2.0.0", b"version=2.0.1"))
+    assert not pki.verify(work / "m", work / "s", flash_env.keys.ca_cert)
+    gatedd = bundle.extract_file(path, "bin/gatedd", work / "gatedd", work)
+    assert bundle.sha256_file(gatedd) == meta["files"]["bin/gatedd"] == bundle.sha256_file(flash_env.gatedd)
+
+
+def test_flash_over_ssh_dry_run_names_copy_and_install_steps(
+    flash_env: FlashEnv, capsys: pytest.CaptureFixture
+):
+    rc = cli.main(["flash", "--ecu", "ops@ecu-test", "--bundle", str(flash_env.path("v3.gdb")), "--dry-run"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "scp -q" in out and "ops@ecu-test:/var/tmp/gatedepth-update/" in out
+    assert "ecu-install /var/tmp/gatedepth-update/v3.gdb" in out
+    assert cli.main(["flash", "--ecu", "no-user-host", "--bundle", str(flash_env.path("v3.gdb"))]) == 1
+
+
+def test_bundle_tool_rejects_a_host_binary_as_gatedd(tmp_path: Path):
+    with pytest.raises(bundle.FlashError, match="not an aarch64 ELF"):
+        bundle.check_aarch64(Path(sys.executable).resolve())
+    assert (
+        subprocess.run(
+            [sys.executable, "-m", "gdflash", "--help"], capture_output=True, cwd=Path(__file__).parent
+        ).returncode
+        == 0
+    )
