@@ -127,11 +127,15 @@ cppcheck-firmware: setup
 	  --inline-suppr --suppress=missingIncludeSystem -I$(FW_DIR)/include \
 	  $(FW_DIR)/src $(FW_DIR)/tests $(wildcard $(FW_DIR)/bench $(FW_DIR)/fuzz)
 
+# New corpus units go to .cache/fuzz/<target> (the first corpus dir); the committed seeds in
+# firmware/fuzz/seeds/<target> are read only.
 fuzz-firmware-bounded: setup $(FW_FUZZERS)
 	@for z in $(FW_FUZZERS); do mkdir -p $(CACHE)/fuzz/$$(basename $$z); \
 	  echo "fuzz: $$(basename $$z) for $(FW_FUZZ_SECONDS) s"; \
 	  $$z -max_total_time=$(FW_FUZZ_SECONDS) -print_final_stats=1 $(CACHE)/fuzz/$$(basename $$z) \
-	    2>&1 | tail -4 || exit 1; done
+	    $$(ls -d $(FW_DIR)/fuzz/seeds/$$(basename $$z) 2>/dev/null) > $(CACHE)/fuzz/$$(basename $$z).log 2>&1 \
+	    || { tail -40 $(CACHE)/fuzz/$$(basename $$z).log; exit 1; }; \
+	  tail -4 $(CACHE)/fuzz/$$(basename $$z).log; done
 
 test-firmware: setup test-firmware-unit cppcheck-firmware fuzz-firmware-bounded ## firmware unit tests: sanitizers, cppcheck, qemu-aarch64, bounded fuzz
 
@@ -142,4 +146,4 @@ bench-firmware: setup $(FW_BUILD)/$(FW_A)/bench/bench_interlock $(FW_BUILD)/$(FW
 fuzz: setup $(FW_FUZZERS) ## run the CAN receive-path fuzzer longer
 	@for z in $(FW_FUZZERS); do mkdir -p $(CACHE)/fuzz/$$(basename $$z); \
 	  nice $$z -max_total_time=$(FW_FUZZ_LONG_SECONDS) -print_final_stats=1 $(CACHE)/fuzz/$$(basename $$z) \
-	    || exit 1; done
+	    $$(ls -d $(FW_DIR)/fuzz/seeds/$$(basename $$z) 2>/dev/null) || exit 1; done
