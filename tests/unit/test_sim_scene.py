@@ -105,9 +105,9 @@ def test_consecutive_frames_form_a_sequence():
     d = Drive(4, speed_mps=12.0, scale=SCALE)
     a, b = d.scene_at(1.0), d.scene_at(1.1)
     assert abs((b.origin[2] - a.origin[2]) - 1.2) < 1e-9
-    # The world stands still while the ego moves: the static street as it was at time 1.0, seen from the
-    # later position is what the later frame shows (pixels off moving cars).
-    moving = (Material.CAR, Material.CAR_GLASS, Material.LAMP, Material.SIGN)  # (plates are SIGN)
+    # The world stands still while the ego moves: the static street as it was at time 1.0, seen
+    # from the later position, is what the later frame shows (off cars, plates and walkers).
+    moving = (Material.CAR, Material.CAR_GLASS, Material.LAMP, Material.SIGN, Material.PEDESTRIAN)
     static = [p for p in d.world.primitives(b.origin[2], 1.0, d.far) if p.surface.material not in moving]
     again = compose_scene(static, d.camera, b.origin, shadows=False)
     same = ~np.isin(b.material, moving) & (again.material == b.material)

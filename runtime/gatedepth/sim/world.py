@@ -88,13 +88,14 @@ def car(x: float, z0: float, facing: int, rng: np.random.Generator, lights_on: b
     return prims
 
 
-def pedestrian(x: float, z: float, rng: np.random.Generator) -> list[Primitive]:
+def pedestrian(x: float, z: float, rng: np.random.Generator, on_road: bool = False) -> list[Primitive]:
     h = float(rng.uniform(1.55, 1.9))
+    y0 = 0.0 if on_road and abs(x) < ROAD_HALF_M else KERB_H_M
     r = float(rng.uniform(0.18, 0.26))
     cloth = _surf(Material.PEDESTRIAN, rng.uniform(0.08, 0.6), rng, texture=0.1)
     skin = _surf(Material.PEDESTRIAN, rng.uniform(0.3, 0.5), rng, texture=0.05)
-    return [Cylinder(x, z, r, KERB_H_M, KERB_H_M + h * 0.87, cloth),
-            Sphere((x, KERB_H_M + h * 0.93, z), 0.11, skin)]
+    return [Cylinder(x, z, r, y0, y0 + h * 0.87, cloth),
+            Sphere((x, y0 + h * 0.93, z), 0.11, skin)]
 
 
 def tree(x: float, z: float, rng: np.random.Generator) -> list[Primitive]:
@@ -247,6 +248,22 @@ class World:
         return [(s * SEGMENT_M + float(rng.uniform(0, SEGMENT_M)), float(rng.uniform(6.0, 14.0)),
                  int(rng.integers(1 << 30))) for _ in range(n)]
 
+    def walkers(self, s: int) -> list[tuple[str, float, float, float, int]]:
+        """(mode, x0, z0, speed, seed) of people walking along the sidewalk or across the road."""
+        rng = self._rng(s, 5)
+        out = []
+        walk_out = ROAD_HALF_M + self.style.sidewalk_w
+        for _ in range(rng.poisson(1.5 * self.style.pedestrian_density)):
+            z0 = s * SEGMENT_M + float(rng.uniform(0, SEGMENT_M))
+            v = float(rng.uniform(0.8, 1.6)) * (1 if rng.random() < 0.5 else -1)
+            if rng.random() < 0.7:
+                side = 1 if rng.random() < 0.5 else -1
+                x0 = side * float(rng.uniform(ROAD_HALF_M + 0.5, walk_out - 0.3))
+                out.append(("along", x0, z0, v, int(rng.integers(1 << 30))))
+            else:  # crosses once, somewhere in the first minute or so of the drive
+                out.append(("across", float(rng.uniform(-60.0, 60.0)), z0, v, int(rng.integers(1 << 30))))
+        return out
+
     def primitives(self, z_ego: float, t: float, far: float) -> list[Primitive]:
         """Everything that can be seen from z_ego at time t within ``far`` metres."""
         s0 = int(np.floor((z_ego - 5.0) / SEGMENT_M))
@@ -261,6 +278,17 @@ class World:
                 z = z0 - v * t
                 if z_ego + 2.0 < z < z_ego + far:
                     prims += car(-LANE_X_M, z, -1, np.random.default_rng(cseed), lights_on=self.night)
+        # Pedestrians walking (bounded speed: the segments around the view are enough).
+        for s in range(s0 - 1, s1 + 2):
+            for mode, x0, z0, v, wseed in self.walkers(s):
+                if mode == "along":
+                    x, z = x0, z0 + v * t
+                else:
+                    x, z = x0 + v * t, z0
+                    if abs(x) > ROAD_HALF_M + 1.0:
+                        continue
+                if z_ego + 1.0 < z < z_ego + far:
+                    prims += pedestrian(x, z, np.random.default_rng(wseed), on_road=mode == "across")
         # Lead cars in the ego lane keep their distance (the ego follows them).
         rng = self._rng(0, 3)
         for i in range(self.style.lead_cars):
