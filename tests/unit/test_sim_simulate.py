@@ -121,3 +121,14 @@ def test_bad_arguments_fail_with_a_message(tmp_path, capsys, bad):
         args = ["simulate", "--out", str(tmp_path / "x"), *bad]
     assert main(args) != 0
     assert "simulate" in capsys.readouterr().err
+
+
+def test_parallel_workers_write_the_same_dataset(tmp_path):
+    base = ["simulate", "--frames", "4", "--seed", "5", "--size", "96x54", "--seq-len", "2"]
+    assert main([*base, "--out", str(tmp_path / "one")]) == 0
+    assert main([*base, "--out", str(tmp_path / "two"), "--workers", "2"]) == 0
+    for d in (*SLICE_DIRS, AMBIENT_DIR, DENSE_DIR, LIDAR_DIR, "splits"):
+        a = sorted((tmp_path / "one" / d).iterdir())
+        b = sorted((tmp_path / "two" / d).iterdir())
+        assert [p.name for p in a] == [p.name for p in b]
+        assert [digest(p) for p in a] == [digest(p) for p in b], d

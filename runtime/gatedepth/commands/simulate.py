@@ -2,7 +2,7 @@
 
 Frames come in sequences (one drive each, consecutive frames dt apart); sequences, not frames,
 are split into train/val/test per day/night condition so that the test set is held out.
-Each sample is first written to DIR/.partial/ and then moved into place with gated0 last, so
+Each sample is first written to DIR/.partial/<sequence>/ and then moved into place with gated0 last, so
 readers (which list ids from gated0_10bit) never see a half-written sample.
 """
 
@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +44,7 @@ def register(parser: argparse.ArgumentParser) -> None:
                         "default: the calibration's gates")
     parser.add_argument("--no-randomize", action="store_true", help="no domain randomisation")
     parser.add_argument("--exact-noise", action="store_true", help="true Poisson draws (slower)")
+    parser.add_argument("--workers", type=int, default=1, help="processes (sequences render in parallel)")
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -100,14 +103,43 @@ def _move_sample(partial: Path, root: Path, sample_id: str) -> None:
         os.replace(src, root / folder / name)
 
 
-def run(args: argparse.Namespace) -> int:
+def render_sequence(sq: dict, seed: int, size: tuple[int, int], dt: float, gates: GateConfig,
+                    randomize: bool, exact_noise: bool, root: Path,
+                    progress: Callable[[], None] | None = None) -> list[str]:
+    """Render one sequence (one drive) into ``root``; returns its sample ids in order."""
     from gatedepth.sim import Drive, render_frame_set
     from gatedepth.sim.lidar import scan
 
+    partial = root / PARTIAL_DIR / f"{sq['sequence']:04d}"  # own staging: workers never collide
+    staging = DatasetWriter(partial)
+    drive = Drive(sq["drive_seed"], night=sq["night"], fog=sq["fog"], speed_mps=sq["speed_mps"],
+                  size=size, randomize=randomize)
+    ids = []
+    for k in range(sq["frames"]):
+        sample_id = f"sim{seed:04d}_{sq['sequence']:04d}_{k:05d}"
+        scene = drive.scene_at(sq["t0"] + k * dt)
+        rng = np.random.default_rng([seed, sq["sequence"], k])
+        frames = render_frame_set(scene, gates, rng, exact_noise=exact_noise)
+        lidar = scan(scene, rng)
+        staging.write_sample(sample_id, frames, scene.depth, lidar)
+        _move_sample(partial, root, sample_id)
+        ids.append(sample_id)
+        if progress is not None:
+            progress()
+    return ids
+
+
+def _render_job(job: tuple) -> tuple[dict, list[str]]:
+    return job[0], render_sequence(*job)
+
+
+def run(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise CommandError(f"--frames {args.frames}: must be >= 1")
     if args.seq_len < 1:
         raise CommandError(f"--seq-len {args.seq_len}: must be >= 1")
+    if args.workers < 1:
+        raise CommandError(f"--workers {args.workers}: must be >= 1")
     for name in ("night_ratio", "fog_prob", "val_frac", "test_frac"):
         v = getattr(args, name)
         if not 0.0 <= v <= 1.0:
@@ -124,33 +156,30 @@ def run(args: argparse.Namespace) -> int:
 
     root: Path = args.out
     root.mkdir(parents=True, exist_ok=True)
-    partial = root / PARTIAL_DIR
-    shutil.rmtree(partial, ignore_errors=True)  # leftovers of an interrupted run
-    staging = DatasetWriter(partial)
+    shutil.rmtree(root / PARTIAL_DIR, ignore_errors=True)  # leftovers of an interrupted run
     seqs = plan_sequences(args.frames, args.seed, args.seq_len, args.night_ratio, args.fog_prob,
                           args.val_frac, args.test_frac)
+    jobs = [(sq, args.seed, size, args.dt, gates, not args.no_randomize, args.exact_noise, root)
+            for sq in seqs]
     splits: dict[str, list[str]] = {name: [] for name in SPLIT_NAMES}
+    done: dict[int, list[str]] = {}
     with tqdm(total=args.frames, desc="simulate", unit="frame") as bar:
-        for sq in seqs:
-            drive = Drive(sq["drive_seed"], night=sq["night"], fog=sq["fog"], speed_mps=sq["speed_mps"],
-                          size=size, randomize=not args.no_randomize)
-            cond = "night" if sq["night"] else "day"
-            for k in range(sq["frames"]):
-                sample_id = f"sim{args.seed:04d}_{sq['sequence']:04d}_{k:05d}"
-                scene = drive.scene_at(sq["t0"] + k * args.dt)
-                rng = np.random.default_rng([args.seed, sq["sequence"], k])
-                frames = render_frame_set(scene, gates, rng, exact_noise=args.exact_noise)
-                lidar = scan(scene, rng)
-                staging.write_sample(sample_id, frames, scene.depth, lidar)
-                _move_sample(partial, root, sample_id)
-                splits[f"{sq['split']}_{cond}"].append(sample_id)
-                bar.update(1)
+        if args.workers == 1:
+            for job in jobs:
+                done[job[0]["sequence"]] = render_sequence(*job, progress=lambda: bar.update(1))
+        else:
+            # Sequences are independent and seeded on their own: any worker count, same dataset.
+            with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+                for sq, ids in pool.imap_unordered(_render_job, jobs):
+                    done[sq["sequence"]] = ids
+                    bar.update(len(ids))
+    for sq in seqs:
+        splits[f"{sq['split']}_{'night' if sq['night'] else 'day'}"] += done[sq["sequence"]]
     DatasetWriter(root).write_splits(splits)
     meta = {"seed": args.seed, "frames": args.frames, "size": list(size), "dt": args.dt,
             "gates": gates.to_dict(), "randomize": not args.no_randomize, "sequences": seqs}
     (root / "simulation.json").write_text(json.dumps(meta, indent=1, default=str))
-    shutil.rmtree(partial, ignore_errors=True)
+    shutil.rmtree(root / PARTIAL_DIR, ignore_errors=True)
     counts = ", ".join(f"{k} {len(v)}" for k, v in splits.items())
     print(f"simulate: wrote {args.frames} frames in {len(seqs)} sequences to {root} ({counts})")
     return 0
-
