@@ -5,8 +5,14 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gatedepth.cli import CommandError
+
+if TYPE_CHECKING:  # imported lazily at run time: `gatedepth --help` does not pay for python-can
+    import can
+
+    from gatedepth.can.configure import FreshnessStore, SliceGate
 
 EXAMPLES = """examples:
   gatedepth can configure --interface socketcan --channel can0 --key-file /etc/gatedepth/secoc.key \\
@@ -75,7 +81,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=0.0, help="seconds (0 = until Ctrl-C)")
 
 
-def open_bus(args: argparse.Namespace):  # noqa: ANN201 - can.BusABC, imported lazily
+def open_bus(args: argparse.Namespace) -> can.BusABC:
     import can
 
     kwargs: dict[str, object] = {"interface": args.interface, "channel": args.channel}
@@ -87,7 +93,7 @@ def open_bus(args: argparse.Namespace):  # noqa: ANN201 - can.BusABC, imported l
         raise CommandError(f"cannot open CAN bus {args.interface}:{args.channel}: {exc}") from None
 
 
-def parse_slices(texts: list[str]):  # noqa: ANN201 - tuple of SliceGate
+def parse_slices(texts: list[str]) -> tuple[SliceGate, SliceGate, SliceGate]:
     from gatedepth.can.configure import SliceGate
 
     if len(texts) != 3:
@@ -102,10 +108,10 @@ def parse_slices(texts: list[str]):  # noqa: ANN201 - tuple of SliceGate
         if len(vals) != 4 or min(vals) < 0:
             raise CommandError(f"--slice #{i} {text!r}: expected DELAY:GATE:PULSE:COUNT >= 0 integers")
         out.append(SliceGate(*vals))
-    return tuple(out)
+    return (out[0], out[1], out[2])
 
 
-def _key_and_store(args: argparse.Namespace):  # noqa: ANN202
+def _key_and_store(args: argparse.Namespace) -> tuple[bytes, FreshnessStore]:
     from gatedepth.can import secoc
     from gatedepth.can.configure import FreshnessStore
 
