@@ -26,6 +26,7 @@ struct key {
 static const struct key keys[] = {
 	{"can.interface", K_STR, O(can_interface), 0, 0, "SocketCAN interface, or none (host mode: no CAN)"},
 	{"can.key_file", K_STR, O(key_file), 0, 0, "SecOC AES-128 key file (mode 0600 or stricter)"},
+	{"can.freshness_file", K_STR, O(freshness_file), 0, 0, "SecOC last accepted freshness (persistent, writable)"},
 	{"can.fup_timeout_ms", K_MS, O(fup_timeout_ns), 1, 10000, "CanTSyn FUP must follow its SYNC within"},
 	{"can.sync_lost_ms", K_MS, O(sync_lost_ns), 1, 600000, "time sync lost after this long without SYNC/FUP"},
 	{"can.time_domain", K_U32, O(time_domain), 0, 15, "CanTSyn time domain"},
@@ -86,6 +87,7 @@ void gd_config_defaults(struct gd_daemon_config *c)
 	memset(c, 0, sizeof(*c));
 	snprintf(c->can_interface, sizeof(c->can_interface), "can0");
 	snprintf(c->key_file, sizeof(c->key_file), "/etc/gatedepth/secoc.key");
+	snprintf(c->freshness_file, sizeof(c->freshness_file), "/var/lib/gatedd/freshness");
 	c->fup_timeout_ns = 100000000ull;
 	c->sync_lost_ns = 3000000000ull;
 	snprintf(c->gpio_chip, sizeof(c->gpio_chip), "label:hil-sim");

@@ -7,6 +7,11 @@
  * force. Capture starts with an authenticated ModeCommand run (or --autorun,
  * for host mode / demo); the laser fires only in state running (interlocks
  * clear). A committed configuration replaces the default at a frame-set boundary.
+ *
+ * SecOC freshness survives restarts (freshness_store.c, can.freshness_file): each
+ * accepted authenticated frame is made durable before it is acted upon or acked; if
+ * the file is corrupt or cannot be written, authenticated frames are refused (NACK)
+ * and nothing they ask for is done, so the laser stays as it is (off after a start).
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -25,7 +30,9 @@
 #include "gatedepth/can_socket.h"
 #include "gatedepth/can_tx.h"
 #include "gatedepth/config.h"
+#include "gatedepth/can_codec.h"
 #include "gatedepth/frame_ring_writer.h"
+#include "gatedepth/freshness_store.h"
 #include "gatedepth/gpio.h"
 #include "gatedepth/interlock.h"
 #include "gatedepth/log.h"
@@ -35,6 +42,16 @@
 #include "gatedepth/watchdog.h"
 
 #define DEFAULT_CONFIG "/etc/gatedepth/gatedd.conf"
+/*
+ * Freshness reservation window: 1 = the exact value is written on every accepted
+ * frame. Authenticated frames are rare (7 per configuration, 1 per mode change) and a
+ * sender does not resync after a replay NACK, so gatedd does not reserve ahead: a
+ * window of N would refuse up to N - 1 of a sender's next frames after a crash.
+ */
+#define FRESH_WINDOW 1u
+
+static const uint32_t secured_ids[] = {GD_CAN_ID_GATE_TIMING, GD_CAN_ID_GATE_PULSE, GD_CAN_ID_CONFIG_COMMIT,
+				       GD_CAN_ID_MODE_COMMAND};
 
 struct daemon {
 	struct gd_daemon_config cfg;
@@ -47,6 +64,7 @@ struct daemon {
 	struct gd_camera *cam;
 	struct gd_cansock *can;
 	struct gd_canrx *rx;
+	struct gd_fresh_store *fresh; /* NULL with rx: unusable, every authenticated frame is refused */
 	int sensor_tfd, hb_tfd, sig_fd;
 	/* the exposure in flight */
 	int waiting;
@@ -75,6 +93,7 @@ static void usage(FILE *out)
 		"      --camera-control P   sim: UNIX socket or tty; v4l2: serial port\n"
 		"      --camera-pixels P    sim: shm name, file or ivshmem:N; v4l2: /dev/videoN\n"
 		"      --key-file FILE      SecOC key (mode 0600)\n"
+		"      --freshness-file FILE  SecOC freshness state (persistent, written before acting)\n"
 		"      --autorun            start in run mode without a ModeCommand (host/demo only)\n"
 		"      --vehicle-speed KPH  with --can none: a simulated vehicle moving at KPH\n"
 		"      --frames N           exit after N published frame sets\n"
@@ -286,6 +305,32 @@ static void camera_input(struct daemon *d)
 	}
 }
 
+/*
+ * An authenticated frame was accepted: its freshness must be durable before anything
+ * it asks for happens (else a replay after a power cut would be taken again).
+ * 0 with ev->reply turned into a NACK if that cannot be done.
+ */
+static int fresh_durable(struct daemon *d, uint32_t can_id, struct gd_canrx_event *ev)
+{
+	const struct gd_can_msg_info *info = gd_codec_rx_info(can_id);
+	char err[512];
+
+	if (!d->fresh) {
+		gd_log(GD_LOG_WARNING, "secoc: 0x%03x refused: no usable freshness state (see the start-up error)",
+		       can_id);
+		ev->reply.result = GD_ACK_AUTHENTICATION;
+	} else if (!info || gd_fresh_store_accept(d->fresh, info->secoc_data_id, ev->freshness, err,
+						     sizeof(err)) != 0) {
+		gd_log(GD_LOG_ERR, "secoc: 0x%03x refused: freshness not saved: %s", can_id,
+		       info ? err : "no DataId");
+		ev->reply.result = GD_ACK_BUSY;
+	} else {
+		return 1;
+	}
+	ev->reply.detail = 0;
+	return 0;
+}
+
 static void can_input(struct daemon *d)
 {
 	struct gd_can_frame f;
@@ -293,7 +338,10 @@ static void can_input(struct daemon *d)
 	uint64_t t;
 
 	while (gd_cansock_read(d->can, &f, 0, &t) > 0) {
-		switch (gd_canrx_handle(d->rx, f.id, f.dlc, f.data, t, &ev)) {
+		gd_canrx_handle(d->rx, f.id, f.dlc, f.data, t, &ev);
+		if (ev.freshness && !fresh_durable(d, f.id, &ev))
+			ev.type = GD_CANRX_EV_REPLY; /* refused: the NACK only, nothing is acted upon */
+		switch (ev.type) {
 		case GD_CANRX_EV_REPLY:
 			send_ack(d, &ev.reply);
 			break;
@@ -335,6 +383,32 @@ static void heartbeat(struct daemon *d)
 		send_frame(d, &f);
 	gd_log(GD_LOG_DEBUG, "status: %s laser %u sync %u faults 0x%03x sets %u config %u", gd_state_name(st.state),
 	       st.laser_on, st.sync_state, st.fault_bits, st.frame_set_counter, st.config_id);
+}
+
+/* Last accepted freshness per DataId from the state file; failing that, refuse authenticated frames. */
+static void open_freshness(struct daemon *d)
+{
+	char err[512];
+
+	d->fresh = gd_fresh_store_open(d->cfg.freshness_file, FRESH_WINDOW, err, sizeof(err));
+	if (!d->fresh) {
+		gd_log(GD_LOG_ERR, "secoc: freshness state: %s: every authenticated frame is refused (NACK "
+		       "authentication, laser stays off) until it is repaired (hw/ecu/README.md)", err);
+		return;
+	}
+	for (size_t i = 0; i < sizeof(secured_ids) / sizeof(secured_ids[0]); i++) {
+		const struct gd_can_msg_info *info = gd_codec_rx_info(secured_ids[i]);
+		uint64_t fv = info ? gd_fresh_store_bound(d->fresh, info->secoc_data_id) : 0;
+
+		if (fv && gd_canrx_set_freshness(d->rx, secured_ids[i], fv) != 0) {
+			gd_log(GD_LOG_ERR, "secoc: cannot restore the freshness of 0x%03x", secured_ids[i]);
+			gd_fresh_store_free(d->fresh);
+			d->fresh = NULL;
+			return;
+		}
+	}
+	gd_log(GD_LOG_INFO, "secoc: freshness state %s%s", d->cfg.freshness_file,
+	       gd_fresh_store_first_boot(d->fresh) ? " created (first boot)" : " loaded");
 }
 
 static int setup(struct daemon *d)
@@ -397,6 +471,8 @@ static int setup(struct daemon *d)
 		p.tsyn.sync_lost_ns = d->cfg.sync_lost_ns;
 		d->rx = gd_canrx_new(&p);
 		memset(p.key, 0, sizeof(p.key));
+		if (d->rx)
+			open_freshness(d);
 		d->can = d->rx ? gd_cansock_open(d->cfg.can_interface) : NULL;
 		if (!d->can) {
 			gd_log(GD_LOG_ERR, "can: cannot open '%s': %s", d->cfg.can_interface, strerror(errno));
@@ -430,6 +506,13 @@ static void teardown(struct daemon *d)
 		(void)gd_camera_stop(d->cam);
 	gd_camera_free(d->cam);
 	gd_cansock_close(d->can);
+	if (d->fresh) {
+		char err[512];
+
+		if (gd_fresh_store_release(d->fresh, err, sizeof(err)) != 0)
+			gd_log(GD_LOG_WARNING, "secoc: freshness state: %s", err);
+	}
+	gd_fresh_store_free(d->fresh);
 	gd_canrx_free(d->rx);
 	gd_ring_close(d->ring);
 	gd_sequencer_free(d->seq);
@@ -494,13 +577,14 @@ static int run(struct daemon *d)
 
 int main(int argc, char **argv)
 {
-	enum { O_CAN = 256, O_GPIO, O_RING, O_CAMERA, O_CCTL, O_CPIX, O_KEY, O_AUTORUN, O_SPEED, O_FRAMES, O_SET,
+	enum { O_CAN = 256, O_GPIO, O_RING, O_CAMERA, O_CCTL, O_CPIX, O_KEY, O_FRESH, O_AUTORUN, O_SPEED, O_FRAMES, O_SET,
 	       O_PRINT, O_CHECK };
 	static const struct option opts[] = {
 		{"config", required_argument, NULL, 'c'}, {"can", required_argument, NULL, O_CAN},
 		{"gpio", required_argument, NULL, O_GPIO}, {"ring", required_argument, NULL, O_RING},
 		{"camera", required_argument, NULL, O_CAMERA}, {"camera-control", required_argument, NULL, O_CCTL},
 		{"camera-pixels", required_argument, NULL, O_CPIX}, {"key-file", required_argument, NULL, O_KEY},
+		{"freshness-file", required_argument, NULL, O_FRESH},
 		{"autorun", no_argument, NULL, O_AUTORUN}, {"vehicle-speed", required_argument, NULL, O_SPEED},
 		{"frames", required_argument, NULL, O_FRAMES}, {"set", required_argument, NULL, O_SET},
 		{"print-config", no_argument, NULL, O_PRINT}, {"check-config", no_argument, NULL, O_CHECK},
@@ -544,6 +628,7 @@ int main(int argc, char **argv)
 		case O_CCTL: key = "camera.control"; break;
 		case O_CPIX: key = "camera.pixels"; break;
 		case O_KEY: key = "can.key_file"; break;
+		case O_FRESH: key = "can.freshness_file"; break;
 		case O_AUTORUN: d.cfg.autorun = 1; break;
 		case O_SPEED: d.sim_speed_kph = strtod(optarg, NULL); break;
 		case O_FRAMES: key = "daemon.max_frame_sets"; break;

@@ -22,6 +22,7 @@ struct gd_daemon_config {
 	/* [can] */
 	char can_interface[GD_CONFIG_STR]; /* "none" = no CAN (host mode) */
 	char key_file[GD_CONFIG_STR];
+	char freshness_file[GD_CONFIG_STR]; /* SecOC freshness state (freshness_store.h) */
 	uint64_t fup_timeout_ns, sync_lost_ns;
 	unsigned time_domain;
 	/* [gpio] */
