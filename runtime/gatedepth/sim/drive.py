@@ -16,7 +16,7 @@ from gatedepth.sim.texture import lookup_smooth
 from gatedepth.sim.weather import fog_attenuation
 from gatedepth.sim.world import LANE_X_M, World
 
-CAMERA_HEIGHT_M = 1.6
+CAMERA_HEIGHT_M = 2.0  # roof-rack mount; 1.6-2.0 tried, 2.0 matched the real histograms best
 FAR_M = 200.0
 # Ambient light in DN per exposure on a white, sky-facing surface at nominal gain.
 NIGHT_AMBIENT_DN = (40.0, 190.0)  # the real 'night' frame (dawn, snow) has ~150 DN of sky

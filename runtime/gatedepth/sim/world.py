@@ -61,21 +61,35 @@ def _surf(material: Material, albedo: float, rng: np.random.Generator, **kw: flo
     return Surface(material, float(albedo), seed=int(rng.integers(1 << 30)), **kw)  # type: ignore[arg-type]
 
 
-def car(x: float, z0: float, facing: int, rng: np.random.Generator, lights_on: bool) -> list[Primitive]:
-    """A car whose rear (facing=+1, driving away) or front (facing=-1) faces the ego camera."""
-    length = float(rng.uniform(3.9, 4.9))
-    width = float(rng.uniform(1.7, 1.9))
-    roof = float(rng.uniform(1.4, 1.6))
-    paint = _surf(Material.CAR, rng.choice([0.05, 0.15, 0.3, 0.5, 0.7]) * rng.uniform(0.8, 1.2), rng)
+def car(x: float, z0: float, facing: int, rng: np.random.Generator, lights_on: bool,
+        large: bool = True) -> list[Primitive]:
+    """A vehicle whose rear (facing=+1, driving away) or front (facing=-1) faces the ego camera:
+    mostly cars, some vans, and (``large``) buses/trucks."""
+    kind = rng.random()
+    paint = _surf(Material.CAR, rng.choice([0.05, 0.1, 0.2, 0.35, 0.6]) * rng.uniform(0.8, 1.2), rng)
     glass = _surf(Material.CAR_GLASS, rng.uniform(0.04, 0.1), rng, texture=0.05)
     dark = _surf(Material.CAR, 0.03, rng, texture=0.05)
-    hw = width / 2
-    z1 = z0 + length
-    prims: list[Primitive] = [
-        Box((x - hw, 0.32, z0), (x + hw, 0.95, z1), paint),
-        Box((x - hw + 0.12, 0.95, z0 + 0.22 * length), (x + hw - 0.12, roof, z0 + 0.78 * length), glass),
-        Box((x - hw + 0.05, 0.0, z0 + 0.35), (x + hw - 0.05, 0.32, z1 - 0.35), dark),
-    ]
+    if kind < 0.8 or (not large and kind >= 0.92):
+        length, width = float(rng.uniform(3.9, 4.9)), float(rng.uniform(1.7, 1.9))
+        roof = float(rng.uniform(1.4, 1.6))
+        hw, z1 = width / 2, z0 + length
+        prims: list[Primitive] = [
+            Box((x - hw, 0.32, z0), (x + hw, 0.95, z1), paint),
+            Box((x - hw + 0.12, 0.95, z0 + 0.22 * length), (x + hw - 0.12, roof, z0 + 0.78 * length), glass),
+        ]
+    else:
+        bus = kind >= 0.92
+        length = float(rng.uniform(9.0, 12.0)) if bus else float(rng.uniform(4.8, 5.4))
+        width = 2.5 if bus else 2.0
+        roof = float(rng.uniform(3.0, 3.4)) if bus else float(rng.uniform(1.9, 2.4))
+        hw, z1 = width / 2, z0 + length
+        # Window band (buses) or rear/wind-screen glass (vans), 1 cm proud of the body.
+        if bus:
+            pane = Box((x - hw - 0.01, 0.45 * roof, z0 + 0.3), (x + hw + 0.01, 0.85 * roof, z1 - 0.3), glass)
+        else:
+            pane = Box((x - hw + 0.15, 0.55 * roof, z0 - 0.01), (x + hw - 0.15, 0.9 * roof, z0), glass)
+        prims = [Box((x - hw, 0.32, z0), (x + hw, roof, z1), paint), pane]
+    prims.append(Box((x - hw + 0.05, 0.0, z0 + 0.35), (x + hw - 0.05, 0.32, z1 - 0.35), dark))
     # Lights, plate: on the face the camera sees (z0); retro-reflective plates and reflectors.
     zf = z0 - 0.02
     lamp = _surf(Material.LAMP, 0.6, rng, retro=3.0 if facing > 0 else 1.0,
@@ -196,7 +210,7 @@ def _side(s: int, side: int, style: StreetStyle, rng: np.random.Generator, night
     z = z_lo + float(rng.uniform(0.0, 6.0))
     while z < z_hi - 4.0:
         if rng.random() < style.parked_density and _free(z, z + 5.0, gap):
-            out += car(side * PARK_X_M, z, side, rng, lights_on=False)
+            out += car(side * PARK_X_M, z, side, rng, lights_on=False, large=False)
         z += float(rng.uniform(5.5, 9.0))
     # Pedestrians on the sidewalk.
     for _ in range(rng.poisson(2.0 * style.pedestrian_density)):
@@ -292,7 +306,7 @@ class World:
         # Lead cars in the ego lane keep their distance (the ego follows them).
         rng = self._rng(0, 3)
         for i in range(self.style.lead_cars):
-            gap = float(rng.uniform(10.0, 60.0)) * (i + 1)
+            gap = float(rng.uniform(15.0, 60.0)) * (i + 1)  # ~2 s and more at city speeds
             prims += car(LANE_X_M, z_ego + gap, +1, np.random.default_rng([self.seed, 4, i]),
                          lights_on=self.night)
         return prims
