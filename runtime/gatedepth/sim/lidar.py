@@ -29,8 +29,8 @@ def scan(scene: Scene, rng: np.random.Generator | None = None,
     cam = scene.camera
     depth = scene.depth
     h, w = depth.shape
-    dx = cam.ray_x[None, :]  # type: ignore[attr-defined]
-    dy = cam.ray_y[:, None]  # type: ignore[attr-defined]
+    dx = cam.ray_x[None, :]
+    dy = cam.ray_y[:, None]
     rx = depth * dx - offset[0]
     ry = depth * dy - offset[1]
     rz = depth - offset[2]
@@ -40,7 +40,7 @@ def scan(scene: Scene, rng: np.random.Generator | None = None,
     el = np.degrees(np.arctan2(ry, hd))
     az = np.degrees(np.arctan2(rx, rz))
     # Angular size of a pixel seen from the lidar (~ 1 / f rad; nearly the same origin).
-    pix_deg = np.degrees(1.0 / cam.fy) * (rz / np.maximum(rng_m, 1e-6))  # type: ignore[attr-defined]
+    pix_deg = np.degrees(1.0 / cam.fy) * (rz / np.maximum(rng_m, 1e-6))
     elev = beam_elevations_deg()
     asc = elev[::-1]
     k = BEAMS - 1 - np.rint(np.interp(el, asc, np.arange(BEAMS))).astype(np.int32)
@@ -75,8 +75,8 @@ def beam_of_pixels(scene: Scene, sparse: np.ndarray, offset: tuple[float, float,
     """Beam index of each sparse point (for checks and pictures), -1 where no point."""
     cam = scene.camera
     depth = scene.depth
-    ry = depth * cam.ray_y[:, None] - offset[1]  # type: ignore[attr-defined]
-    rx = depth * cam.ray_x[None, :] - offset[0]  # type: ignore[attr-defined]
+    ry = depth * cam.ray_y[:, None] - offset[1]
+    rx = depth * cam.ray_x[None, :] - offset[0]
     el = np.degrees(np.arctan2(ry, np.hypot(rx, depth - offset[2])))
     elev = beam_elevations_deg()
     k = BEAMS - 1 - np.rint(np.interp(el, elev[::-1], np.arange(BEAMS))).astype(np.int32)

@@ -76,7 +76,7 @@ def render_frame_set(scene: Scene, gates: GateConfig, rng: np.random.Generator |
         depth = shifted
     bs = None
     if scene.fog > 0:
-        rng_m = scene.depth * scene.camera.ray_norm  # type: ignore[attr-defined]
+        rng_m = scene.depth * scene.camera.ray_norm
         bs = backscatter(rng_m, profiles, scene.fog) * np.float32(sens.albedo_scale * j.gain)
     if rng is None or exact_noise:
         return render_exposures(depth, albedo, scene.ambient, profiles, sens, rng,

@@ -11,6 +11,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from gatedepth.sim.camera import Camera
+
 
 class Material(IntEnum):
     """Per-pixel class in the ground truth (uint8); also selects the procedural texture."""
@@ -116,7 +118,7 @@ class Scene:
     ambient: np.ndarray
     material: np.ndarray
     lit: np.ndarray
-    camera: object
+    camera: Camera
     origin: tuple[float, float, float]
     t: float = 0.0
     night: bool = True
