@@ -230,6 +230,9 @@ static void sensor_tick(struct daemon *d)
 		memset(&d->meta, 0, sizeof(d->meta));
 		d->meta.mono_time_ns = (int64_t)now;
 		d->meta.config_id = ex.plan->config_id;
+		/* acks name the configuration in force, which changes only here */
+		if (d->rx)
+			gd_canrx_set_active_config_id(d->rx, ex.plan->config_id);
 		memcpy(d->meta.gates, ex.plan->gates.slice, sizeof(d->meta.gates));
 		d->set_open = 1;
 		d->set_laser_all = 1;

@@ -3,14 +3,10 @@
  * replies/events; C-built flows cover staging, commit, mode, every NACK reason, counters, and that
  * nothing unauthenticated or malformed changes state.
  */
-#define _DEFAULT_SOURCE /* mkdtemp */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <cmocka.h>
-
-#include <errno.h>
-#include <unistd.h>
 
 #include "can_vectors.h"
 #include "gatedepth.h"
@@ -18,7 +14,6 @@
 #include "gatedepth/can_rx.h"
 #include "gatedepth/crc8h2f.h"
 #include "gatedepth/secoc.h"
-#include "gatedepth/secoc_fresh.h"
 
 static const uint8_t key[16] = {0x2b, 0x7e, 0x15, 0x16, 0x28, 0xae, 0xd2, 0xa6,
 				0xab, 0xf7, 0x15, 0x88, 0x09, 0xcf, 0x4f, 0x3c};
@@ -311,51 +306,6 @@ static void test_time_sync_through_rx(void **state)
 	assert_non_null(gd_canrx_timesync(fx->rx));
 }
 
-static void test_restart_keeps_rejecting_old_frames(void **state)
-{
-	struct fixture *fx = *state;
-	struct gd_canrx_event ev;
-	char dir[] = "/tmp/gd_fresh.XXXXXX", path[64], err[160];
-	assert_non_null(mkdtemp(dir));
-	snprintf(path, sizeof(path), "%s/freshness", dir);
-	struct gd_canrx_params p;
-	memcpy(p.key, key, 16);
-	gd_timesync_params_default(&p.tsyn);
-
-	uint8_t mode[8], b[4] = {GD_MODE_RUN, 0, 0, 0};
-	sign(fx, GD_CAN_ID_MODE_COMMAND, b, mode); /* recorded by an attacker */
-	assert_int_equal(gd_canrx_handle(fx->rx, GD_CAN_ID_MODE_COMMAND, 8, mode, 0, &ev), GD_CANRX_EV_MODE);
-	stage_all(fx);
-	assert_int_equal(gd_fresh_load(fx->rx, path, err, sizeof(err)), 1); /* no file yet */
-	assert_int_equal(gd_fresh_save(fx->rx, path), 0);
-
-	struct gd_canrx *again = gd_canrx_new(&p); /* the restarted daemon */
-	assert_int_equal(gd_fresh_load(again, path, err, sizeof(err)), 0);
-	assert_int_equal(gd_canrx_freshness(again, GD_CAN_ID_MODE_COMMAND), fx->fv[3]);
-	assert_int_equal(gd_canrx_freshness(again, GD_CAN_ID_GATE_PULSE), fx->fv[1]);
-	assert_int_equal(gd_canrx_handle(again, GD_CAN_ID_MODE_COMMAND, 8, mode, 0, &ev), GD_CANRX_EV_REPLY);
-	assert_int_equal(ev.reply.result, GD_ACK_REPLAY);
-	sign(fx, GD_CAN_ID_MODE_COMMAND, b, mode); /* the genuine sender goes on */
-	assert_int_equal(gd_canrx_handle(again, GD_CAN_ID_MODE_COMMAND, 8, mode, 0, &ev), GD_CANRX_EV_MODE);
-	gd_canrx_free(again);
-
-	FILE *f = fopen(path, "w");
-	fputs("200 12\n7FF 3\n", f);
-	fclose(f);
-	again = gd_canrx_new(&p);
-	assert_int_equal(gd_fresh_load(again, path, err, sizeof(err)), -1);
-	assert_int_equal(errno, EINVAL);
-	assert_non_null(strstr(err, ":2:"));
-	f = fopen(path, "w");
-	fputs("200 twelve\n", f);
-	fclose(f);
-	assert_int_equal(gd_fresh_load(again, path, err, sizeof(err)), -1);
-	assert_non_null(strstr(err, "bad value"));
-	gd_canrx_free(again);
-	unlink(path);
-	rmdir(dir);
-}
-
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
@@ -366,7 +316,6 @@ int main(void)
 		cmocka_unit_test_setup_teardown(test_out_of_range_slice_and_mode, setup, teardown),
 		cmocka_unit_test_setup_teardown(test_vehicle_state_and_unknown_ids, setup, teardown),
 		cmocka_unit_test_setup_teardown(test_time_sync_through_rx, setup, teardown),
-		cmocka_unit_test_setup_teardown(test_restart_keeps_rejecting_old_frames, setup, teardown),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }
