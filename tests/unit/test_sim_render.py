@@ -136,3 +136,16 @@ def test_night_frame_signs_saturate_and_sky_stays_at_ambient():
     assert np.percentile(f[:3][:, near_sign].max(axis=0), 50) >= 1000
     sky = scene.material == Material.SKY
     np.testing.assert_allclose(f[0][sky].astype(float) - f[3][sky], 0, atol=1.0)
+
+
+def test_ambient_in_a_slice_scales_with_its_open_gate_time():
+    g = default_gates()
+    s1 = g.slices[1]
+    wide1 = replace(s1, gate_width_ns=s1.gate_width_ns * 2)
+    longer = GateConfig((g.slices[0], wide1, g.slices[2]), config_id=3)
+    scene = ramp_scene(np.zeros(50), albedo=0.0, ambient=100.0)  # sky: ambient light only
+    dark = np.array(default_sensor().dark_levels)
+    a = render_frame_set(scene, g, None).astype(np.float64)[:, 0] - dark[:, None]
+    b = render_frame_set(scene, longer, None).astype(np.float64)[:, 0] - dark[:, None]
+    np.testing.assert_allclose(a[:, 0], [100, 100, 100, 100], atol=0.6)
+    np.testing.assert_allclose(b[:, 0], [100, 200, 100, 100], atol=0.6)

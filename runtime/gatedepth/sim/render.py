@@ -7,7 +7,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from gatedepth.gates import GateConfig, delay_to_range_m
+from gatedepth.gates import GateConfig, default_gates, delay_to_range_m
 from gatedepth.measurement import SensorModel, default_sensor, expected_exposures, render_exposures
 from gatedepth.profiles import Profiles, profiles_for
 from gatedepth.sim.randomize import NOMINAL, Jitter
@@ -23,6 +23,15 @@ def _profiles(gates: GateConfig) -> Profiles:
 @lru_cache(maxsize=1)
 def _sensor() -> SensorModel:
     return default_sensor()
+
+
+def ambient_factors(gates: GateConfig) -> np.ndarray:
+    """(3,) ambient light collected by each slice relative to the calibration's gates: ambient
+    integrates over the open gate, so it scales with gate width x pulse count. (The real frame
+    shows equal ambient in the three calibrated slices; the scene's ambient is that level.)"""
+    ref = default_gates().slices
+    return np.array([(g.gate_width_ns * g.pulse_count) / (r.gate_width_ns * r.pulse_count)
+                     for g, r in zip(gates.slices, ref, strict=True)])
 
 
 def jittered_sensor(sensor: SensorModel, j: Jitter) -> SensorModel:
@@ -78,7 +87,12 @@ def render_frame_set(scene: Scene, gates: GateConfig, rng: np.random.Generator |
     if scene.fog > 0:
         rng_m = scene.depth * scene.camera.ray_norm
         bs = backscatter(rng_m, profiles, scene.fog) * np.float32(sens.albedo_scale * j.gain)
+    ambient: np.ndarray = scene.ambient
+    f = ambient_factors(gates)
+    if not np.allclose(f, 1.0):
+        ambient = np.stack([scene.ambient * np.float32(f[0]), scene.ambient * np.float32(f[1]),
+                            scene.ambient * np.float32(f[2]), scene.ambient])
     if rng is None or exact_noise:
-        return render_exposures(depth, albedo, scene.ambient, profiles, sens, rng,
+        return render_exposures(depth, albedo, ambient, profiles, sens, rng,
                                 attenuation=scene.attenuation, backscatter=bs)
-    return fast_exposures(depth, albedo, scene.ambient, profiles, sens, rng, scene.attenuation, bs)
+    return fast_exposures(depth, albedo, ambient, profiles, sens, rng, scene.attenuation, bs)
