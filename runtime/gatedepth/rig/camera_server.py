@@ -198,7 +198,10 @@ class CameraServer:
         self.gates: GateConfig = default_gates()
         self.config_id = 0
         self.served: dict[int, Served] = {}
-        self.programs: list[tuple[int, GateConfig, int]] = []  # (config_id, gates, host mono ns)
+        # (config_id, gates, host mono ns, request number): the request number orders PROGRAMs and
+        # EXPOSEs as they came down the stream (lines of one chunk share a receive time).
+        self.programs: list[tuple[int, GateConfig, int, int]] = []
+        self.requests = 0
         self.exposures = 0
         self.errors: list[str] = []
         self.stalled = threading.Event()
@@ -207,8 +210,9 @@ class CameraServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._sock: socket.socket | None = None
-        # (host mono ns the request arrived, seq, k, laser, host mono ns the image was written), bounded
-        self.expose_log: list[tuple[int, int, int, int, int]] = []
+        # (host mono ns the request arrived, seq, k, laser, host mono ns the image was written,
+        # request number), bounded
+        self.expose_log: list[tuple[int, int, int, int, int, int]] = []
         self._recv_ns = 0
         self._set_gates: GatesKey = gates_key(self.gates)
         self._set_config = 0
@@ -304,6 +308,7 @@ class CameraServer:
         parts = line.split()
         if self.stalled.is_set():
             return None
+        self.requests += 1
         try:
             if parts[0] == "PING":
                 return "PONG"
@@ -311,7 +316,7 @@ class CameraServer:
                 gates = parse_program(parts)
                 self.source.prerender(gates)
                 self.gates, self.config_id = gates, gates.config_id
-                self.programs.append((gates.config_id, gates, time.monotonic_ns()))
+                self.programs.append((gates.config_id, gates, time.monotonic_ns(), self.requests))
                 return f"OK PROGRAM {gates.config_id}"
             if parts[0] == "EXPOSE":
                 if len(parts) != 4:
@@ -360,15 +365,15 @@ class CameraServer:
                 for old in sorted(self.served)[:10000]:
                     del self.served[old]
         self.exposures += 1
-        self.expose_log.append((self._recv_ns or now, seq, k, laser, now))
+        self.expose_log.append((self._recv_ns or now, seq, k, laser, now, self.requests))
         if len(self.expose_log) > 50000:
             del self.expose_log[:25000]
 
     def expose_times(self, seq: int, k: int) -> tuple[int, int] | None:
         """(request arrived, image written) host CLOCK_MONOTONIC of exposure (seq, k), last one."""
-        for recv, s, kk, _, done in reversed(self.expose_log):
-            if s == seq and kk == k:
-                return recv, done
+        for e in reversed(self.expose_log):
+            if e[1] == seq and e[2] == k:
+                return e[0], e[4]
         return None
 
     def set_stalled(self, stalled: bool) -> None:

@@ -329,7 +329,9 @@ class Rig:
         args = ["-c", str(REPO_ROOT / "hw" / "ecu" / "gatedd.conf"), "--can", "slcan0",
                 "--gpio", "label:hil-sim", "--ring", self.guest_ring, "--camera", "sim",
                 "--camera-control", self.guest_port("gd.camera"), "--camera-pixels", self.guest_camera_pixels,
-                "--key-file", str(self.key_file()), "--set", f"can.sync_lost_ms={RIG_SYNC_LOST_MS}"]
+                "--key-file", str(self.key_file()), "--set", f"can.sync_lost_ms={RIG_SYNC_LOST_MS}",
+                # Persistent across daemon restarts (the guest's / is the read-only host tree).
+                "--set", f"can.freshness_file={self.work / 'gatedd-freshness'}"]
         for k, v in RIG_TIMEOUTS_MS.items():
             args += ["--set", f"interlock.{k}={v}"]
         return args + (extra or [])

@@ -130,13 +130,15 @@ class AuditLog:
     first_seen_host_ns: dict[tuple[int, int], int] = field(default_factory=dict)
     sessions: list[int] = field(default_factory=list)
     regressions: list[tuple[int, int]] = field(default_factory=list)  # (previous last_seq, new) same session
-    missed: int = 0  # frame sets overwritten before the auditor saw them (polling too slow)
+    missed: int = 0  # announced by last_seq but never whole in their slot (see missed_detail)
+    lapped: int = 0  # overwritten before the auditor polled (host hiccup > 7 frame periods)
+    missed_detail: list[tuple[int, int, int]] = field(default_factory=list)  # (seq, slot seqlock, last_seq)
 
 
 class RingAuditor:
     """Thread polling the ring's headers; see the module docstring."""
 
-    def __init__(self, view: RingView, period_s: float = 0.02) -> None:
+    def __init__(self, view: RingView, period_s: float = 0.01) -> None:
         self.view = view
         self.period = period_s
         self.log = AuditLog()
@@ -166,15 +168,20 @@ class RingAuditor:
                     if s != session:
                         session = s
                         self.log.sessions.append(s)
-                        # What was published before we looked is history, not a miss.
-                        last = max(0, n - slots)
+                        # What was published before we looked is history, not a miss (and the
+                        # oldest slot may already be being overwritten).
+                        last = max(0, n - slots + 1)
                     elif n < last:
                         self.log.regressions.append((last, n))
                     for m in range(max(last + 1, n - slots + 1, 1), n + 1):
                         meta = v.read_meta(m)
                         if meta is None:
-                            if m < n:
-                                self.log.missed += 1
+                            lock = v._u64(v.slot_offset(m))
+                            if lock >= 2 * (m + slots) - 1:
+                                self.log.lapped += 1  # overwritten before we looked: our miss
+                            else:
+                                self.log.missed += 1  # never published whole: the daemon's gap
+                                self.log.missed_detail.append((m, lock, n))
                             continue
                         if (s, m) not in self.log.metas:
                             self.log.metas[(s, m)] = SlotMeta(**{**meta.__dict__, "session": s})
