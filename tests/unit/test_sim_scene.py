@@ -108,7 +108,8 @@ def test_consecutive_frames_form_a_sequence():
     # The world stands still while the ego moves: the static street as it was at time 1.0, seen
     # from the later position, is what the later frame shows (off cars, plates and walkers).
     moving = (Material.CAR, Material.CAR_GLASS, Material.LAMP, Material.SIGN, Material.PEDESTRIAN)
-    static = [p for p in d.world.primitives(b.origin[2], 1.0, d.far) if p.surface.material not in moving]
+    prims = d.world.primitives(b.origin[2], 1.0, d.far, d.speed)
+    static = [p for p in prims if p.surface.material not in moving]
     again = compose_scene(static, d.camera, b.origin, shadows=False)
     same = ~np.isin(b.material, moving) & (again.material == b.material)
     assert same.mean() > 0.6
@@ -121,3 +122,17 @@ def test_day_is_brighter_in_ambient_than_night():
     day = Drive(8, night=False, scale=SCALE).scene_at(1.0)
     sky = night.material == Material.SKY
     assert np.median(day.ambient[sky]) > 1.5 * np.median(night.ambient[sky])
+
+
+def test_hours_long_drives_keep_their_traffic_and_bounded_work():
+    d = Drive(9, scale=0.1)
+    early = [len(d.world.primitives(d.origin_at(t)[2], t, d.far, d.speed)) for t in (0.0, 5.0, 10.0)]
+    late_t = [36000.0 + 3.0 * k for k in range(20)]
+    late = [d.world.primitives(d.origin_at(t)[2], t, d.far, d.speed) for t in late_t]
+    assert max(len(p) for p in late) < 2 * max(early)
+    # Oncoming cars (in the left lane, -3.5..0 m) and pedestrians are still around ten hours on.
+    def oncoming(p):
+        return isinstance(p, Box) and p.surface.material == Material.CAR and p.lo[0] > -3.5 and p.hi[0] < 0
+
+    assert sum(any(oncoming(p) for p in ps) for ps in late) >= 5
+    assert sum(any(p.surface.material == Material.PEDESTRIAN for p in ps) for ps in late) >= 10

@@ -69,7 +69,7 @@ class Drive:
 
     def scene_at(self, t: float) -> Scene:
         origin = self.origin_at(t)
-        prims = self.world.primitives(origin[2], t, self.far)
+        prims = self.world.primitives(origin[2], t, self.far, self.speed)
         scene = compose_scene(prims, self.camera, origin, night=self.night, ambient_dn=self.ambient_dn,
                               jitter=self.jitter_at(t), offset=self.offset, shadows=self.shadows,
                               far=self.far, fog=self.fog, t=t, snow=self.world.style.snow)

@@ -20,6 +20,8 @@ ROAD_HALF_M = 6.0
 LANE_X_M = 1.75
 PARK_X_M = 4.75
 KERB_H_M = 0.12
+ONCOMING_SLOT_S = 1.5  # one potential oncoming car per slot
+CROSS_PERIOD_M = 60.0  # a crossing pedestrian walks 14 m across, then 46 m elsewhere, repeat
 
 
 @dataclass(frozen=True)
@@ -255,12 +257,14 @@ class World:
                 prims.append(Box((float(x), -0.01, zc), (float(x) + 0.5, 0.003, zc + 4.0), paint))
         return tuple(prims)
 
-    def oncoming(self, s: int) -> list[tuple[float, float, int]]:
-        """(z at t=0, speed, car seed) of oncoming cars spawned in segment s."""
-        rng = self._rng(s, 2)
-        n = rng.poisson(self.style.oncoming_per_segment)
-        return [(s * SEGMENT_M + float(rng.uniform(0, SEGMENT_M)), float(rng.uniform(6.0, 14.0)),
-                 int(rng.integers(1 << 30))) for _ in range(n)]
+    def oncoming(self, k: int) -> tuple[bool, float, float, int]:
+        """Oncoming car of time slot k: (present, spawn time, speed, car seed). A car enters the
+        view at the far limit at its spawn time; slots keep the work per frame bounded however
+        long the drive runs."""
+        rng = self._rng(k, 2)
+        present = bool(rng.random() < self.style.oncoming_per_segment)
+        t_spawn = (k + float(rng.uniform(0.0, 1.0))) * ONCOMING_SLOT_S
+        return present, t_spawn, float(rng.uniform(6.0, 14.0)), int(rng.integers(1 << 30))
 
     def walkers(self, s: int) -> list[tuple[str, float, float, float, int]]:
         """(mode, x0, z0, speed, seed) of people walking along the sidewalk or across the road."""
@@ -274,32 +278,39 @@ class World:
                 side = 1 if rng.random() < 0.5 else -1
                 x0 = side * float(rng.uniform(ROAD_HALF_M + 0.5, walk_out - 0.3))
                 out.append(("along", x0, z0, v, int(rng.integers(1 << 30))))
-            else:  # crosses once, somewhere in the first minute or so of the drive
-                out.append(("across", float(rng.uniform(-60.0, 60.0)), z0, v, int(rng.integers(1 << 30))))
+            else:  # crosses the road now and then (once per CROSS_PERIOD_M of walking)
+                x0 = float(rng.uniform(0.0, CROSS_PERIOD_M))
+                out.append(("across", x0, z0, v, int(rng.integers(1 << 30))))
         return out
 
-    def primitives(self, z_ego: float, t: float, far: float) -> list[Primitive]:
-        """Everything that can be seen from z_ego at time t within ``far`` metres."""
+    def primitives(self, z_ego: float, t: float, far: float, ego_speed: float = 10.0) -> list[Primitive]:
+        """Everything that can be seen from z_ego at time t within ``far`` metres (the ego drives
+        at ``ego_speed``, which places where oncoming cars entered the view)."""
         s0 = int(np.floor((z_ego - 5.0) / SEGMENT_M))
         s1 = int(np.floor((z_ego + far) / SEGMENT_M))
         prims: list[Primitive] = list(self.ground)
         for s in range(s0, s1 + 1):
             prims += self.segment(s)
-        # Oncoming traffic: spawned at z0 and driving towards -Z; scan the segments that can
-        # hold a car that is now in view (speeds are bounded by 14 m/s).
-        for s in range(s0, int(np.floor((z_ego + far + 14.0 * t) / SEGMENT_M)) + 1):
-            for z0, v, cseed in self.oncoming(s):
-                z = z0 - v * t
-                if z_ego + 2.0 < z < z_ego + far:
-                    prims += car(-LANE_X_M, z, -1, np.random.default_rng(cseed), lights_on=self.night)
+        # Oncoming traffic: each car enters at the far limit and closes in at >= 6 m/s, so only
+        # the slots of the last (far + 20) / 6 seconds can be in view.
+        stay = (far + 20.0) / 6.0
+        k0, k1 = int(np.floor((t - stay) / ONCOMING_SLOT_S)) - 1, int(np.floor(t / ONCOMING_SLOT_S))
+        for k in range(k0, k1 + 1):
+            present, t_spawn, v, cseed = self.oncoming(k)
+            if not present or t_spawn > t:
+                continue
+            z = z_ego - ego_speed * (t - t_spawn) + far + 10.0 - v * (t - t_spawn)
+            if z_ego + 2.0 < z < z_ego + far:
+                prims += car(-LANE_X_M, z, -1, np.random.default_rng(cseed), lights_on=self.night)
         # Pedestrians walking (bounded speed: the segments around the view are enough).
         for s in range(s0 - 1, s1 + 2):
             for mode, x0, z0, v, wseed in self.walkers(s):
-                if mode == "along":
-                    x, z = x0, z0 + v * t
+                if mode == "along":  # up and down the segment's sidewalk
+                    p = np.mod(z0 - s * SEGMENT_M + v * t, 2.0 * SEGMENT_M)
+                    x, z = x0, s * SEGMENT_M + (p if p < SEGMENT_M else 2.0 * SEGMENT_M - p)
                 else:
-                    x, z = x0 + v * t, z0
-                    if abs(x) > ROAD_HALF_M + 1.0:
+                    x, z = float(np.mod(x0 + abs(v) * t, CROSS_PERIOD_M)) - ROAD_HALF_M - 1.0, z0
+                    if x > ROAD_HALF_M + 1.0:  # the rest of the period: somewhere off the road
                         continue
                 if z_ego + 1.0 < z < z_ego + far:
                     prims += pedestrian(x, z, np.random.default_rng(wseed), on_road=mode == "across")
