@@ -35,7 +35,7 @@ class DecoderChooser:
     def __init__(self, model_path: Path | None) -> None:
         self.lsq = LsqDecoder()
         self.model: Decoder | None = None
-        self.model_error = ""
+        self.model_error = "no model file given" if model_path is None else ""
         self.warned: set[int] = set()
         if model_path is not None:
             try:

@@ -50,6 +50,7 @@ class VehicleSim:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self.sent = {"sync": 0, "state": 0}
+        self.sync_send_lag_ns: list[int] = []
         self._thread = threading.Thread(target=self._run, name="vehicle-sim", daemon=True)
 
     def true_time_ns(self, host_mono_ns: int) -> int:
@@ -88,6 +89,9 @@ class VehicleSim:
         local = time.monotonic_ns()
         sync, fup = self.master.pair(local)
         send_retry(self.bus, can.Message(arbitration_id=self._tsyn_id, data=sync, is_extended_id=False))
+        # How late the SYNC left after its time stamp (the slave cannot know: it is our error).
+        self.sync_send_lag_ns.append(time.monotonic_ns() - local)
+        del self.sync_send_lag_ns[:-1000]
         time.sleep(self.fup_delay)
         send_retry(self.bus, can.Message(arbitration_id=self._tsyn_id, data=fup, is_extended_id=False))
         self.sent["sync"] += 1
