@@ -11,7 +11,7 @@ from gatedepth.sim.camera import Camera
 from gatedepth.sim.raster import AXIS_CURVED, AXIS_X, AXIS_Y, Hits
 from gatedepth.sim.scene import Cylinder, Material, Primitive, Sphere
 from gatedepth.sim.texture import lookup as _tex
-from gatedepth.sim.texture import lookup_smooth, porosity_threshold
+from gatedepth.sim.texture import lookup_smooth, porosity_threshold, surface
 
 
 @dataclass
@@ -81,7 +81,7 @@ def shade(hits: Hits, prims: list[Primitive], cam: Camera, origin: tuple[float, 
     curved = np.flatnonzero(axis == AXIS_CURVED)
     a[curved] += z[curved]
     b = np.where(axis == AXIS_Y, z, y)
-    var = 0.6 * _tex(a, b, 0.04, seed) + 0.4 * _tex(a, b, 0.5, seed + 77)
+    var = surface(a, b, seed)
     alb *= 1.0 + pr["tex"][idx] * var
     retro = pr["retro"][idx]
     emit = pr["emit"][idx]

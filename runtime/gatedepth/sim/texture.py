@@ -17,8 +17,35 @@ def _smooth_tile(seed: int, sigma_cells: float) -> np.ndarray:
     return np.clip(t / (2.5 * t.std()), -1.0, 1.0).astype(np.float32)
 
 
-# One fixed tile: a lookup is cheaper than hashing every pixel.
+# Fixed tiles: a lookup is cheaper than hashing every pixel.
 NOISE = _smooth_tile(12345, 2.5)
+SURFACE_TILE = 1024
+SURFACE_CELL_M = 0.04
+
+
+def _surface_tile() -> np.ndarray:
+    """Two octaves in one 41 m tile (fine grain ~0.1 m, patches ~1.2 m): one lookup per pixel."""
+    white = np.random.default_rng(777).standard_normal((2, SURFACE_TILE, SURFACE_TILE))
+    f = np.fft.fftfreq(SURFACE_TILE)
+    f2 = f[:, None] ** 2 + f[None, :] ** 2
+    out = np.zeros((SURFACE_TILE, SURFACE_TILE))
+    for w, sigma, k in ((0.6, 2.5, 0), (0.4, 30.0, 1)):
+        t = np.real(np.fft.ifft2(np.fft.fft2(white[k]) * np.exp(-2.0 * (np.pi * sigma) ** 2 * f2)))
+        out += w * t / t.std()
+    return np.clip(out / (2.5 * out.std()), -1.0, 1.0).astype(np.float32)
+
+
+SURFACE = _surface_tile()
+
+
+def surface(a: np.ndarray, b: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """Albedo variation in [-1, 1] (~0.4 rms) of a surface at coordinates (a, b) metres."""
+    m = SURFACE_TILE - 1
+    ia = (np.floor(a * np.float32(1.0 / SURFACE_CELL_M)).astype(np.int32) + seed) & m
+    ib = (np.floor(b * np.float32(1.0 / SURFACE_CELL_M)).astype(np.int32) + (seed >> 6)) & m
+    ib <<= 10
+    ib |= ia
+    return SURFACE.ravel()[ib]
 
 
 def lookup(a: np.ndarray, b: np.ndarray, cell: float, seed: np.ndarray | int) -> np.ndarray:
