@@ -81,7 +81,10 @@ def flash_env(tmp_path_factory: pytest.TempPathFactory) -> FlashEnv:
     root = tmp_path_factory.mktemp("flash")
     keys = pki.make_keys(root / "pki", "test")
     rogue = pki.make_keys(root / "rogue", "rogue")
-    gatedd = REAL_GATEDD if REAL_GATEDD.exists() else _cross(root / "gatedd-standin")
+    # A snapshot: the firmware work may rebuild build/firmware/aarch64/gatedd while tests run.
+    gatedd = (
+        Path(shutil.copy2(REAL_GATEDD, root / "gatedd")) if REAL_GATEDD.exists() else _cross(root / "gatedd")
+    )
     print(f"\nflash tests: gatedd = {gatedd}")
     laser_on = _cross(root / "gatedd-laser-on", "-DGD_FAULT_LASER_ON")
     bundles = root / "bundles"
@@ -97,7 +100,10 @@ def flash_env(tmp_path_factory: pytest.TempPathFactory) -> FlashEnv:
         wheels=[rt, *ws.wheels],
         versions={"gatedd": bundle.gatedd_version(gatedd)},
     )
-    small = {"gatedd": gatedd, "hw_dir": hw}
+    # A random payload fills the small bundles' images, so a half-written slot differs from a whole one.
+    payload = root / "payload.bin"
+    payload.write_bytes(os.urandom(6 << 20))
+    small = {"gatedd": gatedd, "hw_dir": hw, "extra_files": {"share/payload.bin": payload}}
     _build(root, bundles, "v1.gdb", bundle.BundleInputs(version="1.0.0", **small), keys)
     _build(root, bundles, "v2.gdb", full, keys)
     _build(root, bundles, "v3.gdb", bundle.BundleInputs(version="3.0.0", **small), keys)

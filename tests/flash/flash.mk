@@ -4,7 +4,7 @@
 #   make dist                      build/dist/gatedepth-<version>-aarch64.gdb (+ manifest, keyring)
 #   make flash ECU=emulated        install it on the emulated ECU (.cache/flash/ecu/ecu.img)
 #   make flash ECU=user@host       copy + run hw/update/ecu-install on a real ECU (DRY_RUN=1 to print)
-#   make test-flash                the A/B tests on the emulated ECU (~N min under TCG)
+#   make test-flash                the A/B tests on the emulated ECU (~3-5 min under TCG, 14 boots)
 # Signing: DIST_CERT/DIST_KEY/DIST_CA for a release key; default a development CA in .cache/flash.
 GDFLASH := PYTHONPATH=$(ROOT)/tests/flash $(PY) -m gdflash
 DIST_SIGN := $(if $(DIST_CERT),--cert $(DIST_CERT) --key $(DIST_KEY) --ca $(DIST_CA))
@@ -19,5 +19,6 @@ flash: setup ## install the bundle on an ECU (ECU=user@host or ECU=emulated; DRY
 	$(GDFLASH) flash --ecu $(ECU) $(if $(BUNDLE),--bundle $(BUNDLE)) $(if $(DRY_RUN),--dry-run) $(if $(REBOOT),--reboot)
 
 test-flash: setup ## A/B update tests on the emulated arm64 ECU (install, rollback, refusals, power cuts)
-	$(MAKE) --no-print-directory firmware ARCH=aarch64 || echo "test-flash: no aarch64 gatedd; using the stand-in"
+	$(MAKE) --no-print-directory firmware ARCH=aarch64 $(FW_aarch64_TESTS) \
+	  || echo "test-flash: aarch64 gatedd did not build; testing with the stand-in daemon"
 	cd $(ROOT) && nice $(PY) -m pytest -q -p no:cacheprovider tests/flash

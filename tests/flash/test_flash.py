@@ -4,14 +4,16 @@ scenario needs; a "power cut" is SIGKILL to QEMU when the console shows a chosen
 
 from __future__ import annotations
 
+import hashlib
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from conftest import FlashEnv, unit_test_programs
-from gdflash import bundle, cli, disk, pki
+from gdflash import REPO, bundle, cli, disk, pki
 from gdflash.ecu import Boot, Ecu
 
 LAYOUT = disk.Layout()
@@ -99,13 +101,20 @@ def test_unsigned_tampered_and_foreign_bundles_are_refused_before_any_write(flas
     assert disk.slot_sha256(ecu_vm.disk, LAYOUT, "B", 16 << 20) == slot_b, "a refused bundle wrote slot B"
 
 
-def test_power_cut_during_write_keeps_old_slot_and_a_later_install_works(ecu_vm: Ecu):
+def test_power_cut_during_write_keeps_old_slot_and_a_later_install_works(flash_env: FlashEnv, ecu_vm: Ecu):
     cut = ecu_vm.boot(
         job="GD_FLASH_PAUSE=write " + INSTALL.format("v3.gdb"), kill_at="ECU-PAUSED phase=write"
     )
     assert cut.killed_at, cut.markers()
     s = state(ecu_vm)
     assert (s["primary"], s["A"], s["B"]) == ("A", "good", "bad"), "half-written slot must be marked bad"
+    parts = bundle.read_parts(flash_env.path("v3.gdb"))
+    with flash_env.path("v3.gdb").open("rb") as f:
+        f.seek(parts.image_offset)
+        image = f.read(parts.image_size)
+    half = parts.image_size // 2 // (1 << 20) * (1 << 20)
+    assert disk.slot_sha256(ecu_vm.disk, LAYOUT, "B", half) == hashlib.sha256(image[:half]).hexdigest()
+    assert disk.slot_sha256(ecu_vm.disk, LAYOUT, "B", len(image)) != hashlib.sha256(image).hexdigest()
     after = ecu_vm.boot(job="ecu-verify-slot; " + INSTALL.format("v3.gdb"))
     assert after.marker("ECU-BOOT slot=A mode=good"), after.markers()
     assert_consistent(after, "A", "1.0.0")
@@ -150,19 +159,28 @@ def test_aarch64_gatedd_unit_tests_pass_on_the_emulated_ecu(flash_env: FlashEnv,
     programs = unit_test_programs()
     if not programs:
         pytest.skip("no build/firmware/aarch64/tests/test_* (make firmware-all builds them)")
-    for p in programs:  # hard links into the read-only share the ECU sees
-        link = flash_env.bundles / f"unit-{p.name}"
-        link.unlink(missing_ok=True)
-        link.hardlink_to(p)
+    # The programs, plus the repo files they read (golden vectors, hw/), copied into the share;
+    # in the ECU they run from a writable copy under /tmp, as from the repo root on the host.
+    unit = flash_env.bundles / "unit"
+    shutil.rmtree(unit, ignore_errors=True)
+    shutil.copytree(
+        REPO / "firmware" / "tests", unit / "firmware" / "tests", ignore=shutil.ignore_patterns("*.c", "*.h")
+    )
+    shutil.copytree(REPO / "hw", unit / "hw")
+    (unit / "bin").mkdir()
+    for p in programs:
+        shutil.copy2(p, unit / "bin" / p.name)
     job = (
-        "cd /tmp; for t in /mnt/bundles/unit-test_*; do CMOCKA_MESSAGE_OUTPUT=stdout $t >/tmp/out 2>&1; "
-        "echo \"UNIT $(basename $t) rc=$? ok=$(grep -c '^\\[       OK \\]' /tmp/out)\"; done"
+        "cp -r /mnt/bundles/unit /tmp/unit && cd /tmp/unit && for t in bin/test_*; do "
+        "CMOCKA_MESSAGE_OUTPUT=stdout $t >/tmp/out 2>&1; "
+        "echo \"UNIT $(basename $t) rc=$? ok=$(grep -c '^\\[       OK \\]' /tmp/out)\"; "
+        "grep -E '^\\[  (FAILED|ERROR) |cannot' /tmp/out | head -5; done"
     )
     boot = ecu_vm.boot(job=job, timeout=400)
-    results = re.findall(r"UNIT unit-(\S+) rc=(\d+) ok=(\d+)", boot.text)
+    results = re.findall(r"UNIT (\S+) rc=(\d+) ok=(\d+)", boot.text)
     assert len(results) == len(programs), boot.text[-3000:]
     failed = [name for name, rc, _ in results if rc != "0"]
-    assert not failed, f"aarch64 unit tests failed on the ECU: {failed}"
+    assert not failed, f"aarch64 unit tests failed on the ECU: {failed}\n{boot.text[-3000:]}"
     assert sum(int(ok) for _, _, ok in results) > 0
 
 
@@ -177,8 +195,6 @@ def test_bundle_manifest_pins_every_file_and_the_signature_covers_it(flash_env: 
     with path.open("rb") as f:
         f.seek(parts.image_offset)
         image = f.read(parts.image_size)
-    import hashlib
-
     assert hashlib.sha256(image).hexdigest() == meta["image_sha256"]
     work = flash_env.root / "sigcheck"
     work.mkdir(exist_ok=True)
