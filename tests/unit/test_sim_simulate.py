@@ -132,3 +132,14 @@ def test_parallel_workers_write_the_same_dataset(tmp_path):
         b = sorted((tmp_path / "two" / d).iterdir())
         assert [p.name for p in a] == [p.name for p in b]
         assert [digest(p) for p in a] == [digest(p) for p in b], d
+
+
+def test_bad_gates_file_and_out_path_are_named(tmp_path, capsys):
+    bad = tmp_path / "gates.json"
+    bad.write_text("{not json")
+    assert main(["simulate", "--out", str(tmp_path / "x"), "--frames", "1", "--gates", str(bad)]) == 1
+    assert str(bad) in capsys.readouterr().err
+    afile = tmp_path / "file"
+    afile.write_text("")
+    assert main(["simulate", "--out", str(afile), "--frames", "1"]) == 1
+    assert str(afile) in capsys.readouterr().err

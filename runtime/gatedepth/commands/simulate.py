@@ -155,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(f"{args.gates}: not a gate configuration ({exc})") from exc
 
     root: Path = args.out
+    if root.exists() and not root.is_dir():
+        raise CommandError(f"--out {root}: exists and is not a folder")
     root.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(root / PARTIAL_DIR, ignore_errors=True)  # leftovers of an interrupted run
     seqs = plan_sequences(args.frames, args.seed, args.seq_len, args.night_ratio, args.fog_prob,
