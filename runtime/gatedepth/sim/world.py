@@ -143,6 +143,34 @@ def pole(x: float, z: float, side: int, rng: np.random.Generator, night: bool, s
     return prims
 
 
+def traffic_light(side: int, z: float, rng: np.random.Generator, night: bool) -> list[Primitive]:
+    """Mast at the kerb, arm over the road, signal heads facing the traffic (-Z)."""
+    xm = side * (ROAD_HALF_M + 0.6)
+    metal = _surf(Material.POLE, rng.uniform(0.2, 0.4), rng, texture=0.05)
+    housing = _surf(Material.POLE, rng.uniform(0.04, 0.1), rng, texture=0.05)
+    prims: list[Primitive] = [Cylinder(xm, z, 0.12, 0.0, 6.0, metal)]
+    xa = side * float(rng.uniform(0.5, 2.5))
+    prims.append(Box((min(xm, xa), 5.6, z - 0.1), (max(xm, xa), 5.8, z + 0.1), metal))
+    lit = int(rng.integers(3))
+    for hx, top in ((xa, 5.6), (xm - side * 0.35, 3.6)):
+        prims.append(Box((hx - 0.18, top - 1.0, z - 0.45), (hx + 0.18, top, z - 0.15), housing))
+        ly = top - 0.2 - 0.3 * lit
+        prims.append(Box((hx - 0.1, ly - 0.1, z - 0.47), (hx + 0.1, ly + 0.1, z - 0.45),
+                         _surf(Material.LAMP, 0.3, rng, emission=250.0 if night else 60.0, texture=0.0)))
+    return prims
+
+
+def footbridge(z: float, half_width: float, rng: np.random.Generator) -> list[Primitive]:
+    """A pedestrian bridge over the street: a camera-facing slab far ahead, on two piers."""
+    concrete = _surf(Material.BUILDING, rng.uniform(0.2, 0.45), rng, texture=0.15)
+    depth = float(rng.uniform(2.5, 4.0))
+    prims: list[Primitive] = [Box((-half_width, 5.0, z), (half_width, 6.4, z + depth), concrete)]
+    for sx in (-1, 1):
+        xp = sx * (half_width - 0.6)
+        prims.append(Box((xp - 0.35, 0.0, z + 0.5), (xp + 0.35, 5.0, z + depth - 0.5), concrete))
+    return prims
+
+
 def _free(z0: float, z1: float, gap: tuple[float, float] | None) -> bool:
     return gap is None or z1 <= gap[0] or z0 >= gap[1]
 
@@ -255,6 +283,14 @@ class World:
             paint = _surf(Material.MARKING, rng.uniform(0.35, 0.6), rng, retro=0.3, texture=0.1)
             for x in np.arange(-ROAD_HALF_M + 0.5, ROAD_HALF_M - 0.5, 1.0):
                 prims.append(Box((float(x), -0.01, zc), (float(x) + 0.5, 0.003, zc + 4.0), paint))
+        # Overhead structures, from their own stream (adding them left the rest of the street as it was).
+        orng = self._rng(s, 6)
+        if orng.random() < 0.35:
+            side = 1 if orng.random() < 0.5 else -1
+            prims += traffic_light(side, s * SEGMENT_M + float(orng.uniform(0, SEGMENT_M)), orng, self.night)
+        if orng.random() < 0.06:
+            prims += footbridge(s * SEGMENT_M + float(orng.uniform(0, SEGMENT_M - 4.0)),
+                                ROAD_HALF_M + self.style.sidewalk_w, orng)
         return tuple(prims)
 
     def oncoming(self, k: int) -> tuple[bool, float, float, int]:
