@@ -20,6 +20,27 @@ def double_conv(cin: int, cout: int) -> nn.Sequential:
     )
 
 
+class GatedInput(nn.Module):
+    """Fixed (parameter-free) input transform: per-pixel slice ratios and log total intensity.
+
+    Depth is encoded in the *ratios* of the three slices; their absolute level spans three decades
+    (albedo, 1/r^2, day/night). Raw levels quantised linearly to 8 bit leave dark, far pixels with a
+    level or two, which made INT8 depart from FP32 by ~10 points of delta1 at night; ratios in [0, 1]
+    plus a log level are well conditioned for 8-bit activations, and albedo-invariant for learning.
+    It runs in FP32 in front of the first (quantised) conv; the model input stays the paper's z/1023.
+    """
+
+    out_ch = 4
+    eps = 2.0 / 1023.0  # about the read noise: ratios of pure noise are damped towards 0
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        s = torch.clamp(x, min=0.0)
+        total = s.sum(dim=1, keepdim=True)
+        ratios = s / (total + self.eps)
+        level = torch.log(total + 1e-3) * (1.0 / 7.0) + 1.0  # ~0 at 1e-3, ~1.16 at 3 (all saturated)
+        return torch.cat([ratios, level], dim=1)
+
+
 def init_depth_heads(heads: nn.ModuleList | list[nn.Module], depth_m: float = 30.0) -> None:
     """Start the depth outputs at a plausible mid range instead of 0 m (shorter schedules converge)."""
     for h in heads:
@@ -36,8 +57,9 @@ class Generator(nn.Module):
         chans = [base * 2**i for i in range(levels)]
         self.chans = chans
         self.feat_ch = chans[0]
+        self.inp = GatedInput()
         self.enc = nn.ModuleList()
-        cin = in_ch
+        cin = GatedInput.out_ch
         for c in chans:
             self.enc.append(double_conv(cin, c))
             cin = c
@@ -52,6 +74,7 @@ class Generator(nn.Module):
         init_depth_heads(self.heads)
 
     def forward(self, x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        x = self.inp(x)
         skips = []
         for i, block in enumerate(self.enc):
             if i:

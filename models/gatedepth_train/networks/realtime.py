@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .generator import init_depth_heads
+from .generator import GatedInput, init_depth_heads
 
 
 def ds_conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -34,6 +34,8 @@ class RealtimeGenerator(nn.Module):
         c0, c1, c2, c3 = base, 2 * base, 4 * base, 6 * base
         self.feat_ch = guide_ch
         act = nn.LeakyReLU(0.2, inplace=True)
+        self.inp = GatedInput()
+        in_ch = GatedInput.out_ch
         self.stem = nn.Sequential(nn.Conv2d(in_ch, c0, 3, stride=2, padding=1), act)  # 1/2
         self.enc4 = nn.Sequential(ds_conv(c0, c1, stride=2), ds_conv(c1, c1))  # 1/4
         self.pool = nn.MaxPool2d(2)
@@ -54,6 +56,7 @@ class RealtimeGenerator(nn.Module):
         init_depth_heads([self.head1, self.head2, self.head4])
 
     def forward(self, x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        x = self.inp(x)
         s2 = self.stem(x)
         s4 = self.enc4(s2)
         s8 = self.enc8(self.pool(s4))
