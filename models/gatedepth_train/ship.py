@@ -214,7 +214,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             "sha256": sha256_of(data_bytes),
             "size_bytes": len(data_bytes),
             "architecture": {"arch": v["arch"], "width": v["width"],
-                             "description": ARCH_TEXT[v["arch"]]},
+                             "description": ARCH_TEXT[v["arch"]] + INPUT_TEXT},
             "stages": "1,2,3" if tag == "stage3" else "1,2",
             "shipped_stage_rule": "stage 3 unless it lowers simulated INT8 delta1 by more than "
                                   f"{STAGE3_TOLERANCE_D1}",
@@ -258,6 +258,8 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
 
 
 FULL_STEPS = {"paper": (60000, 40000, 10000), "realtime": (60000, 40000, 10000)}
+INPUT_TEXT = ("; in front of the first conv a fixed FP32 transform turns z/1023 into the three slice ratios "
+              "and a log total level (4 channels), which keeps 8-bit activations well conditioned")
 ARCH_TEXT = {
     "paper": "Gated2Depth multi-scale U-Net: encoder 32-64-128-256-512 (two 3x3 conv + LeakyReLU 0.2 per "
              "level, 2x2 max-pool), decoder 2x2 stride-2 transposed convs + skip concatenation, 1x1 "
