@@ -7,16 +7,21 @@ synced (scenario 8 restarts it and ends configured again).
 
 from __future__ import annotations
 
+import json
 import shutil
 import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from gatedepth.can.candump import read_log
+from gatedepth.dataset import Dataset
 from gatedepth.gates import GateConfig, SliceGate, default_gates
 from gatedepth.metrics import compute_metrics
 from gatedepth.model_runtime import DEFAULT_MODEL
 from gatedepth.rig.camera_server import gates_key
+from gatedepth.rig.depth_runtime import digest
+from gatedepth.rig.recorder import record
 from gatedepth.rig.rig import RIG_SYNC_LOST_MS, RIG_TIMEOUTS_MS, Rig
 from gatedepth.rig.ringview import RingAuditor, RingView
 from helpers import (
@@ -330,6 +335,35 @@ def test_7_runtime_killed_daemon_never_stalls_runtime_resumes_newest(rig: Rig, r
     assert res[0]["skipped"] == 0
     seqs = ring.seqs()
     assert seqs == list(range(seqs[0], seqs[-1] + 1)) and ring.log.missed == 0 == ring.log.lapped
+
+
+def test_record_in_rig_dataset_layout_vehicle_time_can_log_and_drops(rig: Rig, ring: RingAuditor) -> None:
+    out = rig.work / "record"
+    shutil.rmtree(out, ignore_errors=True)
+    t = time.time()
+    stats = record(RingView(rig.ring_path), out, 4.0, lambda: list(rig.monitor.frames))
+    assert stats.recorded >= 5
+    # Dropping to keep up, and counting it: every frame set published while recording is accounted.
+    assert stats.recorded + stats.dropped == stats.last_seq - stats.first_seq + 1
+    ds = Dataset(out)
+    ids = ds.ids()
+    assert ids == sorted(stats.ids) and ds.read_split("all") == stats.ids
+    metas = [json.loads(x) for x in (out / "frames.jsonl").read_text().splitlines()]
+    assert [m["id"] for m in metas] == stats.ids
+    for m in metas[:3]:
+        slices = ds.read_slices(m["id"])
+        assert slices.shape == (3, 720, 1280) and ds.read_ambient(m["id"]) is not None
+        served = rig.camera.served[m["seq"]]
+        want = expected_digest(rig, served)
+        got = digest(np.concatenate([slices, ds.read_ambient(m["id"])[None]]))
+        assert got == want  # the recorded images are the camera's, bit for bit
+        assert m["config_id"] == ring.meta(m["seq"]).config_id and m["synced"]
+    vt = [m["vehicle_time_ns"] for m in metas]
+    assert vt == sorted(vt) and all(m["synced"] for m in metas)
+    log = list(read_log(out / "can.log"))
+    ids_seen = {f.can_id for f in log}
+    assert {0x080, 0x300, 0x400} <= ids_seen  # TimeSync, VehicleState, GatedStatus
+    assert all(f.timestamp >= t - 1 for f in log)
 
 
 def test_8_daemon_killed_supervisor_restarts_in_standby_laser_off_until_configured(
