@@ -149,3 +149,18 @@ def test_ambient_in_a_slice_scales_with_its_open_gate_time():
     b = render_frame_set(scene, longer, None).astype(np.float64)[:, 0] - dark[:, None]
     np.testing.assert_allclose(a[:, 0], [100, 100, 100, 100], atol=0.6)
     np.testing.assert_allclose(b[:, 0], [100, 200, 100, 100], atol=0.6)
+
+
+def test_dense_ground_truth_is_the_depth_the_slices_were_rendered_with():
+    from gatedepth.lsq import LeastSquares
+    from gatedepth.profiles import load_default_profiles
+
+    scene = Drive(5, scale=0.25).scene_at(1.0)
+    f = render_frame_set(scene, default_gates(), None)
+    sensor = default_sensor()
+    lsq = LeastSquares(load_default_profiles())
+    depth, valid = lsq.fit(f[:3], sensor.dark(), f[3], sensor.dark_levels[3])
+    sel = valid & (scene.depth > 3) & (scene.depth < 80) & (f[:3].max(axis=0) < 1023)
+    assert sel.sum() > 1000
+    err = np.abs(depth[sel] - scene.depth[sel])
+    assert np.median(err) < 0.1  # only 10-bit quantisation separates them
