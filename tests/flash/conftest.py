@@ -132,17 +132,7 @@ def flash_env(tmp_path_factory: pytest.TempPathFactory) -> FlashEnv:
     )
     (bundles / "truncated.gdb").write_bytes((bundles / "v3.gdb").read_bytes()[: parts.image_offset + 8192])
     image = ecu.build_image(keys.ca_cert, [gatedd, laser_on, *unit_test_programs()], root / "ecu-image")
-    data = root / "data"
-    (data / "etc" / "gatedepth").mkdir(parents=True)
-    (data / "keys").mkdir()
-    key = data / "keys" / "secoc.key"
-    key.write_text("00112233445566778899aabbccddeeff\n")
-    key.chmod(0o600)
-    (data / "etc" / "gatedepth" / "gatedd.override").write_text(
-        "# emulated ECU: no camera; the SecOC key lives on the data partition\n"
-        "camera.backend=none\ncan.key_file=/data/keys/secoc.key\n"
-    )
-    (data / "etc" / "site-id").write_text("site-7f3a\n")
+    data = disk.emulated_site(root / "data", "site-7f3a")
     factory = root / "factory.img"
     disk.provision(factory, bundles / "v1.gdb", data)
     TIMINGS.append(("set-up (bundles, keys, image, disk)", time.monotonic() - t0))

@@ -105,11 +105,16 @@ def flash_ssh(target: str, bundle_path: Path, dry_run: bool, reboot: bool) -> in
     """Copy the bundle and the installer to a real ECU over SSH and run the installer there."""
     tools = [HW_UPDATE / t for t in ("ecu-install", "ecu-bootstate")]
     remote = f"{REMOTE_DIR}/{bundle_path.name}"
+    sudo = "" if target.split("@", 1)[0] == "root" else "sudo -n "  # writing slots needs root
     steps = [
         ["ssh", target, f"mkdir -p {REMOTE_DIR}"],
         ["scp", "-q", str(bundle_path), *map(str, tools), f"{target}:{REMOTE_DIR}/"],
         # The ECU's own /etc/gatedepth/slots.conf and keyring decide where and what is trusted.
-        ["ssh", target, f"sh {REMOTE_DIR}/ecu-install {shlex.quote(remote)} && rm -f {shlex.quote(remote)}"],
+        [
+            "ssh",
+            target,
+            f"{sudo}sh {REMOTE_DIR}/ecu-install {shlex.quote(remote)} && rm -f {shlex.quote(remote)}",
+        ],
     ]
     if reboot:
         steps.append(["ssh", target, "systemctl reboot"])
@@ -137,8 +142,7 @@ def flash_emulated(bundle_path: Path, dry_run: bool) -> int:
     image = ecu.build_image(keyring, [gatedd], home)
     disk_img = home / "ecu.img"
     if not disk_img.exists():
-        data = home / "data"
-        (data / "etc" / "gatedepth").mkdir(parents=True, exist_ok=True)
+        data = disk.emulated_site(home / "data", "emulated-ecu")
         disk.provision(disk_img, bundle_path, data)
         print(f"flash: provisioned {disk_img} with {bundle_path.name} in slot A (factory)")
     share = home / "bundles"

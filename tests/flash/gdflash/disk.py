@@ -156,3 +156,21 @@ def clone(src: Path, dst: Path) -> None:
     run(["cp", "--sparse=always", str(src), str(dst)])
     if not dst.exists():
         shutil.copy(src, dst)
+
+
+def emulated_site(data_dir: Path, site_id: str) -> Path:
+    """The data partition's content of an emulated ECU: its site configuration (no camera on the
+    emulated board) and a SecOC key generated here and now (never committed), mode 0600."""
+    import os
+
+    (data_dir / "etc" / "gatedepth").mkdir(parents=True, exist_ok=True)
+    (data_dir / "keys").mkdir(exist_ok=True)
+    key = data_dir / "keys" / "secoc.key"
+    key.write_text(os.urandom(16).hex() + "\n")
+    key.chmod(0o600)
+    (data_dir / "etc" / "gatedepth" / "gatedd.override").write_text(
+        "# emulated ECU: no camera; the SecOC key lives on the data partition\n"
+        "camera.backend=none\ncan.key_file=/data/keys/secoc.key\n"
+    )
+    (data_dir / "etc" / "site-id").write_text(site_id + "\n")
+    return data_dir

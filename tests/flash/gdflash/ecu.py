@@ -129,7 +129,7 @@ def build_image(keyring: Path, gatedd_elfs: list[Path], out: Path, cache: Path =
     shutil.copy2(ul / "bin" / "busybox", stage / "bin" / "busybox")
     (stage / "bin" / "sh").symlink_to("busybox")  # the scripts' interpreter; /init installs the rest
     shutil.copy2(HW_UPDATE / "ecu-boot", stage / "init")
-    for tool in ("ecu-bootstate", "ecu-install", "ecu-verify-slot"):
+    for tool in ("ecu-bootstate", "ecu-install", "ecu-verify-slot", "ecu-confirm"):
         shutil.copy2(HW_UPDATE / tool, stage / "usr" / "sbin" / tool)
     shutil.copy2(HW_UPDATE / "health-check", stage / "usr" / "lib" / "gatedepth" / "health-check")
     shutil.copy2(HW_UPDATE / "slots.conf", stage / "etc" / "gatedepth" / "slots.conf")
