@@ -151,7 +151,8 @@ def test_1_steady_run_vehicle_time_within_bound_of_true_time(rig: Rig, ring: Rin
     lag = np.array(rig.vehicle.sync_send_lag_ns) / 1e6
     print(f"vehicle time error [ms]: median {np.median(e_ms):.1f}, min {e_ms.min():.1f}, "
           f"max {e_ms.max():.1f} over {len(e_ms)} frame sets (bound +-{SYNC_ERROR_BOUND_NS / 1e6:.0f}); "
-          f"the simulator's SYNC left {np.median(lag):.2f} ms (max {lag.max():.2f}) after its stamp")
+          f"the simulator's SYNC left {np.median(lag):.2f} ms (max {lag.max():.2f}) after its stamp, "
+          f"{rig.vehicle.sent['sync_without_fup']} late ones sent without FUP")
     # A one-sided error (vehicle time always late) that steps at each SYNC means the SYNC was
     # time-stamped when the daemon's loop read it, not when the kernel received it.
     assert np.abs(e_ms).max() * 1e6 <= SYNC_ERROR_BOUND_NS, \

@@ -49,7 +49,8 @@ class VehicleSim:
         self._alive = 0
         self._stop = threading.Event()
         self._lock = threading.Lock()
-        self.sent = {"sync": 0, "state": 0}
+        self.sent = {"sync": 0, "state": 0, "sync_without_fup": 0}
+        self.max_sync_lag_ns = 1_000_000
         self.sync_send_lag_ns: list[int] = []
         self._thread = threading.Thread(target=self._run, name="vehicle-sim", daemon=True)
 
@@ -89,9 +90,15 @@ class VehicleSim:
         local = time.monotonic_ns()
         sync, fup = self.master.pair(local)
         send_retry(self.bus, can.Message(arbitration_id=self._tsyn_id, data=sync, is_extended_id=False))
-        # How late the SYNC left after its time stamp (the slave cannot know: it is our error).
-        self.sync_send_lag_ns.append(time.monotonic_ns() - local)
+        # How late the SYNC left after its time stamp (the slave cannot know: it would be our
+        # error). A real master stamps at transmit confirmation; python-can over slcan has none,
+        # so a SYNC that left late gets no FUP: the slave drops the incomplete pair.
+        lag = time.monotonic_ns() - local
+        self.sync_send_lag_ns.append(lag)
         del self.sync_send_lag_ns[:-1000]
+        if lag > self.max_sync_lag_ns:
+            self.sent["sync_without_fup"] += 1
+            return
         time.sleep(self.fup_delay)
         send_retry(self.bus, can.Message(arbitration_id=self._tsyn_id, data=fup, is_extended_id=False))
         self.sent["sync"] += 1
