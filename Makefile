@@ -50,7 +50,7 @@ test-python: setup ## Python unit tests (runtime, models)
 
 test: setup lint test-python test-firmware test-hil test-flash ## everything CI runs: lint, unit, firmware (sanitizers, qemu-user, fuzz), HIL rig
 
-demo: setup ## the main job on the embedded default: simulated drive -> depth pictures + metrics table
+demo: setup firmware ## the main job on the embedded default: simulated drive -> depth pictures + metrics table
 	$(PY) -m gatedepth demo --out $(ROOT)/out/demo
 
 bench: setup bench-python bench-firmware bench-hil ## speed figures and ratios, measured side by side
