@@ -217,6 +217,8 @@ class CameraServer:
         self._set_gates: GatesKey = gates_key(self.gates)
         self._set_config = 0
         self._mixed = False
+        self._current = (0, 0)  # (frame set, scene) being exposed
+        self._slice0_ns = 0
         source.prerender(self.gates)
 
     # --- transports -------------------------------------------------------------------------
@@ -341,9 +343,9 @@ class CameraServer:
             self._set_gates = key
             self._set_config = self.config_id
             self._mixed = False
-        elif k < 3 and key != getattr(self, "_set_gates", key):
+        elif k < 3 and key != self._set_gates:
             self._mixed = True
-        cur_seq, scene = getattr(self, "_current", (seq, want))
+        cur_seq, scene = self._current
         if cur_seq != seq:  # a set whose slice 0 we did not see (daemon restart)
             scene, _ = self.source.frame_set(key, want)
             self._current = (seq, scene)
@@ -358,7 +360,7 @@ class CameraServer:
             self._slice0_ns = now
         if k == 3:
             self.served[seq] = Served(seq=seq, scene=scene, config_id=self._set_config, gates=self._set_gates,
-                                      host_mono_ns=getattr(self, "_slice0_ns", now),
+                                      host_mono_ns=self._slice0_ns or now,
                                       laser=(self._laser[0], self._laser[1], self._laser[2]),
                                       mixed=self._mixed)
             if len(self.served) > 20000:
