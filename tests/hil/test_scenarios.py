@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 from gatedepth.can.candump import read_log
 from gatedepth.dataset import Dataset
+from gatedepth.decoders import LsqDecoder
 from gatedepth.gates import GateConfig, SliceGate, default_gates
 from gatedepth.metrics import compute_metrics
-from gatedepth.model_runtime import DEFAULT_MODEL
+from gatedepth.model_runtime import ModelDecoder
 from gatedepth.rig.camera_server import gates_key
-from gatedepth.rig.depth_runtime import digest
+from gatedepth.rig.depth_runtime import digest, model_mae_limit, shipped_model
 from gatedepth.rig.recorder import record
 from gatedepth.rig.rig import RIG_SYNC_LOST_MS, RIG_TIMEOUTS_MS, Rig
 from gatedepth.rig.ringview import RingAuditor, RingView
@@ -43,7 +44,10 @@ SYNC_SYNCED, SYNC_LOST = 1, 2
 # Measured in this rig (least squares on the simulated night drive, 3-150 m, pixels with an
 # estimate, ~20 % of them): MAE 2.7-3.9 m per frame set as the simulator evolved. A broken chain
 # gives far more: frames decoded with the wrong gates' profiles 6.2 m, images shifted by 37 px
-# (a torn or misaddressed copy) 10.2 m.
+# (a torn or misaddressed copy) 10.2 m. With a shipped INT8 model the bound is the model's own:
+# 2 x the worst simulated INT8 test MAE on its card (the short-schedule real-time model: card
+# 10.8 m, measured 16.4 m on this drive), and the chain is checked exactly instead: the runtime's
+# depth must equal the model applied offline to the images the camera delivered.
 MAE_LIMIT_M = 4.5
 # Vehicle time of a frame set vs the simulator's true vehicle time at the frame set's guest
 # CLOCK_MONOTONIC stamp, mapped to the host clock (rig.gpio.guest_clock_offset_ns, < 1 ms). The
@@ -56,7 +60,7 @@ NEW_GATES = GateConfig(slices=(SliceGate(142, 259, 101, 500), SliceGate(387, 460
 
 
 def model_path() -> object:
-    return DEFAULT_MODEL if DEFAULT_MODEL.exists() else None
+    return shipped_model()
 
 
 @pytest.fixture(scope="module")
@@ -135,14 +139,28 @@ def test_1_steady_run_every_frame_set_in_order_depth_and_vehicle_time(rig: Rig, 
         assert r["digest"] == want, f"torn or wrong images in frame set {r['seq']}"
     # Depth against the simulated scene's ground truth.
     maes = []
+    decoder = "model" if model_path() is not None else "lsq"
+    limit = model_mae_limit(model_path()) if decoder == "model" else MAE_LIMIT_M  # type: ignore[arg-type]
     for r in res:
+        assert r["decoder"] == decoder
         if not r.get("saved"):
             continue
         depth = np.load(rig.work / "runtime" / "depth" / f"{r['session']}-{r['seq']}.npy").astype(np.float32)
         m = compute_metrics(depth, truth_depth(rig, rig.camera.served[r["seq"]]))
         maes.append(m["mae"])
-    print(f"depth MAE per saved frame set [m]: {np.round(maes, 2).tolist()} (limit {MAE_LIMIT_M})")
-    assert maes and float(np.mean(maes)) < MAE_LIMIT_M
+    print(f"depth MAE ({decoder}) per saved frame set [m]: {np.round(maes, 2).tolist()} (limit {limit:.1f})")
+    assert maes and float(np.mean(maes)) < limit
+    # The chain adds nothing: the same decoder on the camera's own images gives the same depth.
+    r = next(r for r in res if r.get("saved"))
+    s = rig.camera.served[r["seq"]]
+    _, fs = rig.source.frame_set(s.gates, s.scene)
+    imgs = np.stack([fs[k] if s.laser[k] else fs[3] for k in range(3)] + [fs[3]])
+    g = GateConfig.from_ring_fields(s.gates, s.config_id)
+    dec = ModelDecoder(model_path()) if decoder == "model" else LsqDecoder()  # type: ignore[arg-type]
+    want, valid = dec.decode(imgs[:3], imgs[3], g)
+    want = np.where(valid, want, 0.0)
+    got = np.load(rig.work / "runtime" / "depth" / f"{r['session']}-{r['seq']}.npy").astype(np.float32)
+    assert np.allclose(got, want, rtol=2e-3, atol=0.01)
 
 
 def test_1_steady_run_vehicle_time_within_bound_of_true_time(rig: Rig, ring: RingAuditor) -> None:

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from gatedepth.model_runtime import DEFAULT_MODEL
 from gatedepth.rig.camera_server import FrameSource
+from gatedepth.rig.depth_runtime import shipped_model
 from gatedepth.rig.ringview import RingAuditor, RingView
 from gatedepth.rig.session import open_session
 
@@ -55,8 +55,9 @@ def run(seconds: float, out: Path, mode: str) -> dict:
             (rt_out / "results.jsonl").unlink()
         cmd = [sys.executable, "-m", "gatedepth.rig.depth_runtime", "--ring", str(session.ring_path),
                "--out", str(rt_out), "--save-every", "0", "--duration", str(seconds)]
-        if DEFAULT_MODEL.exists():
-            cmd += ["--model", str(DEFAULT_MODEL)]
+        model = shipped_model()
+        if model is not None:
+            cmd += ["--model", str(model)]
         qemu_pid = rig.vm.proc.pid if rig is not None and rig.vm is not None and rig.vm.proc else None
         guest_pid = int(rig.agent.run("child_pid gatedd")[1].strip()) if rig is not None else None
         cpu0 = {"bench (camera+vehicle+audit)": cpu_seconds(os.getpid())}
