@@ -191,6 +191,9 @@ def test_bundle_manifest_pins_every_file_and_the_signature_covers_it(flash_env: 
     assert meta["compatible"] == "gatedepth-ecu-aarch64" and meta["version"] == "2.0.0"
     assert meta["wheel.numpy"] == "2.2.6" and meta["wheel.onnxruntime"] == "1.23.2"
     assert "bin/gatedd" in meta["files"] and "hw/can/gatedepth.dbc" in meta["files"]
+    for card in (REPO / "models" / "quantized").glob("*.json"):  # shipped INT8 models + cards
+        assert f"models/{card.name}" in meta["files"]
+        assert any(k.startswith("model.") for k in meta)
     assert "hw/update/ecu-app-start" in meta["files"] and any(f.startswith("wheels/") for f in meta["files"])
     with path.open("rb") as f:
         f.seek(parts.image_offset)
@@ -227,3 +230,51 @@ def test_bundle_tool_rejects_a_host_binary_as_gatedd(tmp_path: Path):
         ).returncode
         == 0
     )
+
+
+def test_bundle_refuses_a_model_whose_card_does_not_match(tmp_path: Path):
+    models = tmp_path / "models"
+    shutil.copytree(REPO / "models" / "quantized", models)
+    onnx = sorted(models.glob("*.onnx"))
+    if not onnx:
+        pytest.skip("no shipped model in models/quantized")
+    onnx[0].write_bytes(onnx[0].read_bytes() + b"\0")
+    with pytest.raises(bundle.FlashError, match="sha256 does not match"):
+        bundle.model_versions(models)
+
+
+def _bootstate(tmp_path: Path, *args: str) -> str:
+    """hw/update/ecu-bootstate on the host (dash + coreutils) against a state file."""
+    conf = tmp_path / "slots.conf"
+    conf.write_text(f"GD_BOOTSTATE_DEV={tmp_path / 'state'}\nGD_ATTEMPTS=2\n")
+    env = {"PATH": "/usr/bin:/bin", "GD_SLOTS_CONF": str(conf), "GD_RUN_DIR": str(tmp_path)}
+    proc = subprocess.run(
+        ["sh", str(REPO / "hw" / "update" / "ecu-bootstate"), *args], env=env, capture_output=True, text=True
+    )
+    return proc.stdout.strip() + proc.stderr.strip()
+
+
+def test_boot_state_counts_down_a_trying_slot_then_falls_back(tmp_path: Path):
+    (tmp_path / "state").write_bytes(disk.state_line(1, "A", "good", "bad", 0) * 2)
+    (tmp_path / "booted").write_text("A\n")
+    assert "gen=2 primary=B A=good B=trying attempts=2" in _bootstate(tmp_path, "activate", "B", "2")
+    assert _bootstate(tmp_path, "select").startswith("slot=B mode=trying gen=3 attempts_left=1")
+    assert _bootstate(tmp_path, "select").startswith("slot=B mode=trying gen=4 attempts_left=0")
+    assert _bootstate(tmp_path, "select").startswith("slot=A mode=fallback")
+    layout_state = tmp_path / "state"
+    # The shell's writes are readable by the Python codec (and so by the tests' disk checks).
+    best = None
+    for copy in (0, 1):
+        raw = layout_state.read_bytes()[copy * disk.SECTOR : (copy + 1) * disk.SECTOR]
+        if b"gen=5" in raw:
+            best = raw
+    assert best is not None and b"primary=A A=good B=bad" in best
+
+
+def test_boot_state_ignores_a_torn_copy(tmp_path: Path):
+    good = disk.state_line(7, "A", "good", "bad", 0)
+    torn = disk.state_line(8, "B", "good", "trying", 2)[:20] + good[20:]
+    (tmp_path / "state").write_bytes(good + torn)
+    assert _bootstate(tmp_path, "show").startswith("gen=7 primary=A A=good B=bad")
+    (tmp_path / "state").write_bytes(torn + torn)
+    assert "no valid boot state" in _bootstate(tmp_path, "show")

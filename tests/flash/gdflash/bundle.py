@@ -89,6 +89,23 @@ def wheel_versions(wheels: list[Path]) -> dict[str, str]:
     return out
 
 
+def model_versions(models_dir: Path | None) -> dict[str, str]:
+    """ "model.<name>" entries from the model cards; a card whose sha256 does not match its ONNX
+    file is refused, so a bundle never ships a model with somebody else's card."""
+    out: dict[str, str] = {}
+    if not models_dir or not models_dir.is_dir():
+        return out
+    for card_path in sorted(models_dir.glob("*.json")):
+        card = json.loads(card_path.read_text())
+        if not str(card.get("format", "")).startswith("gatedepth-model-card/"):
+            continue
+        onnx = models_dir / card["file"]
+        if not onnx.exists() or sha256_file(onnx) != card["sha256"]:
+            raise FlashError(f"{card_path}: sha256 does not match {onnx} (stale or missing model)")
+        out[f"model.{card['name']}"] = f"{card['sha256'][:12]} calibration={card.get('calibration_id', '?')}"
+    return out
+
+
 def manifest_text(inputs: BundleInputs, tree: Path, image: tuple[int, str] | None) -> str:
     lines = [
         "format=gdbundle-1",
@@ -98,7 +115,7 @@ def manifest_text(inputs: BundleInputs, tree: Path, image: tuple[int, str] | Non
     ]
     if image:
         lines += [f"image_size={image[0]}", f"image_sha256={image[1]}"]
-    versions = {**wheel_versions(inputs.wheels), **inputs.versions}
+    versions = {**wheel_versions(inputs.wheels), **model_versions(inputs.models_dir), **inputs.versions}
     lines += [f"{k}={v}" for k, v in sorted(versions.items())]
     lines.append("[files]")
     for p in sorted(tree.rglob("*")):
