@@ -87,6 +87,7 @@ def dist(args: argparse.Namespace) -> int:
         + "".join(f"FAILED\t{r}\t{why}\n" for r, why in ws.failed.items())
     )
     (out_dir / "latest").write_text(out.name + "\n")
+    shutil.rmtree(work, ignore_errors=True)  # the staged slot and its image: the bundle holds both
     print(
         f"dist: {out} ({out.stat().st_size / 2**20:.1f} MiB, {len(meta['files'])} files, "
         f"{len(inputs.wheels)} wheels, {len(ws.failed)} unavailable: {', '.join(ws.failed) or 'none'})"

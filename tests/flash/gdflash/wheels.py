@@ -87,6 +87,9 @@ def fetch(requirements: list[str] | None = None, cache: Path = CACHE) -> WheelSe
             ws.failed[req] = (errors[0] if errors else proc.stderr.strip()[-200:]).replace("\t", " ")
     report.write_text("".join(f"{r}\t{w}\n" for r, w in ws.failed.items()))
     (folder / "done").write_text("ok\n")
+    for stale in cache.glob("wheels-aarch64-*"):  # sets for an older lock file
+        if stale != folder:
+            shutil.rmtree(stale, ignore_errors=True)
     ws.wheels = sorted(folder.glob("*.whl"))
     return ws
 
