@@ -87,6 +87,9 @@ def evaluate(data: Path, nets: dict[str, Path], dark: tuple[float, ...],
             for k, s in sessions.items():
                 preds[k] = run_net(s, x)
                 per[k].append(compute_metrics(preds[k], gt, clip=SIM_CLIP))
+                # The same pixels least squares answers (its completeness), for a like-for-like row.
+                per.setdefault(f"{k}@lsq_pixels", []).append(
+                    compute_metrics(preds[k], np.where(valid, gt, 0.0), clip=SIM_CLIP))
             if not example.get(split):
                 example[split] = {"id": fid, "slices": slices, "gt": gt, "lsq": np.where(valid, d_lsq, 0.0),
                                   **preds}

@@ -15,14 +15,15 @@ class AuxHead(nn.Module):
     def __init__(self, in_ch: int) -> None:
         super().__init__()
         self.conv = nn.Sequential(nn.Conv2d(in_ch + 3, 16, 3, padding=1), nn.LeakyReLU(0.2, inplace=True),
-                                  nn.Conv2d(16, 4, 1))
+                                  nn.Conv2d(16, 2, 1))
 
     def forward(self, feats: torch.Tensor, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Returns (albedo in [0, 2] (N,1,H,W), ambient >= 0 per slice in normalised DN (N,3,H,W)).
+        """Returns (albedo in [0, 2], ambient >= 0 in normalised DN), each (N,1,H,W).
 
-        Ambient is per slice because the gates differ in width, so each integrates different ambient.
+        One ambient for all slices, as in the measurement model: with a free ambient per slice the
+        three slices no longer constrain depth (4 unknowns for 3 values) and the loss says nothing.
         """
         if feats.shape[-2:] != x.shape[-2:]:
             feats = F.interpolate(feats, size=x.shape[-2:], mode="bilinear", align_corners=False)
         out = self.conv(torch.cat([feats, x], dim=1))
-        return 2.0 * torch.sigmoid(out[:, :1]), F.softplus(out[:, 1:4]) * 0.05
+        return 2.0 * torch.sigmoid(out[:, :1]), F.softplus(out[:, 1:2]) * 0.05
