@@ -278,3 +278,39 @@ def test_boot_state_ignores_a_torn_copy(tmp_path: Path):
     assert _bootstate(tmp_path, "show").startswith("gen=7 primary=A A=good B=bad")
     (tmp_path / "state").write_bytes(torn + torn)
     assert "no valid boot state" in _bootstate(tmp_path, "show")
+
+
+def test_installer_runs_on_a_debian_userland_as_the_ssh_flash_does(flash_env: FlashEnv, tmp_path: Path):
+    """ecu-install + ecu-bootstate under dash and GNU coreutils (a Debian ECU reached over SSH),
+    with regular files standing in for the partitions."""
+    for name in ("state", "slotA", "slotB"):
+        (tmp_path / name).write_bytes(b"")
+    (tmp_path / "state").write_bytes(disk.state_line(1, "A", "good", "bad", 0) * 2)
+    (tmp_path / "booted").write_text("A\n")
+    conf = tmp_path / "slots.conf"
+    conf.write_text(
+        f"GD_BOOTSTATE_DEV={tmp_path / 'state'}\nGD_SLOT_A_DEV={tmp_path / 'slotA'}\n"
+        f"GD_SLOT_B_DEV={tmp_path / 'slotB'}\nGD_KEYRING={flash_env.keys.ca_cert}\n"
+        "GD_COMPATIBLE=gatedepth-ecu-aarch64\nGD_ATTEMPTS=2\n"
+    )
+    env = {"PATH": "/usr/bin:/bin", "GD_SLOTS_CONF": str(conf), "GD_RUN_DIR": str(tmp_path)}
+
+    def install(name: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            ["sh", str(REPO / "hw" / "update" / "ecu-install"), str(flash_env.path(name))],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+
+    refused = install("tampered-image.gdb")
+    assert refused.returncode == 1 and "image hash" in refused.stdout, refused.stdout + refused.stderr
+    assert (tmp_path / "slotB").stat().st_size == 0, "refused bundle wrote the slot"
+    ok = install("v3.gdb")
+    assert ok.returncode == 0 and "ECU-INSTALL ok slot=B version=3.0.0" in ok.stdout, ok.stdout + ok.stderr
+    parts = bundle.read_parts(flash_env.path("v3.gdb"))
+    with flash_env.path("v3.gdb").open("rb") as f:
+        f.seek(parts.image_offset)
+        image = f.read(parts.image_size)
+    assert (tmp_path / "slotB").read_bytes() == image
+    assert "gen=3 primary=B A=good B=trying attempts=2" in _bootstate(tmp_path, "show")
