@@ -314,3 +314,6 @@ def test_installer_runs_on_a_debian_userland_as_the_ssh_flash_does(flash_env: Fl
         image = f.read(parts.image_size)
     assert (tmp_path / "slotB").read_bytes() == image
     assert "gen=3 primary=B A=good B=trying attempts=2" in _bootstate(tmp_path, "show")
+    (tmp_path / "booted").write_text("B\n")  # running the unconfirmed slot: A is the only fallback
+    again = install("v3.gdb")
+    assert again.returncode == 1 and "is not confirmed good" in again.stdout, again.stdout
