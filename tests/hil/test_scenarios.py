@@ -193,6 +193,8 @@ def test_2_configure_gate_delays_over_can_takes_effect_at_a_boundary(rig: Rig, r
     trace = [(e[5], e[1], e[2]) for e in rig.camera.expose_log if first - 1 <= e[1] <= first + 1]
     trace += [(p[3], "PROGRAM", p[0]) for p in rig.camera.programs if p[0] == 42]
     trace = sorted(trace)
+    (rig.work / "scenario2-trace.txt").write_text("\n".join(map(str, trace)) + "\n"
+                                                  + rig.daemon_log()[-6000:])
     for n in new:
         meta = ring.meta(n)
         assert meta.gates == gates_key(NEW_GATES)

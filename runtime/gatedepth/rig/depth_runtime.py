@@ -49,7 +49,7 @@ def model_mae_limit(model: Path, margin: float = 2.0) -> float:
 class DecoderChooser:
     """Model for the gates it is bound to, least squares (with a warning) for any other."""
 
-    def __init__(self, model_path: Path | None) -> None:
+    def __init__(self, model_path: Path | None, threads: int = 1) -> None:
         self.lsq = LsqDecoder()
         self.model: Decoder | None = None
         self.model_error = "no model file given" if model_path is None else ""
@@ -58,7 +58,7 @@ class DecoderChooser:
             try:
                 from gatedepth.model_runtime import ModelDecoder
 
-                self.model = ModelDecoder(model_path)
+                self.model = ModelDecoder(model_path, threads=threads)
             except Exception as exc:  # missing file, integrity, onnxruntime: all mean "no model"
                 self.model_error = str(exc)
 
@@ -79,7 +79,7 @@ def digest(images: np.ndarray) -> list[str]:
 
 
 def run(ring: Path, out: Path, model_path: Path | None, save_every: int, duration: float,
-        max_results: int) -> int:
+        max_results: int, threads: int = 1) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "depth").mkdir(exist_ok=True)
     deadline = time.monotonic() + duration if duration > 0 else float("inf")
@@ -88,7 +88,7 @@ def run(ring: Path, out: Path, model_path: Path | None, save_every: int, duratio
             return 1
         time.sleep(0.05)
     view = RingView(ring)
-    chooser = DecoderChooser(model_path)
+    chooser = DecoderChooser(model_path, threads)
     last, session, torn, done = 0, None, 0, 0
     log = (out / "results.jsonl").open("a", buffering=1)
     log.write(json.dumps({"event": "start", "pid": os.getpid(), "host_ns": time.monotonic_ns(),
@@ -145,13 +145,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=0.0, help="seconds (0: until killed)")
     p.add_argument("--max-results", type=int, default=0)
     p.add_argument("--nice", type=int, default=10, help="lower priority than the capture path")
+    p.add_argument("--threads", type=int, default=1,
+                   help="onnxruntime threads (1: leave the other core to capture on a 2-core host)")
     a = p.parse_args(argv)
     if a.nice:
         os.nice(a.nice)
     warnings.simplefilter("always")
     warnings.showwarning = lambda msg, *_, **__: print(f"depth runtime: warning: {msg}", file=sys.stderr,
                                                        flush=True)
-    return run(a.ring, a.out, a.model, a.save_every, a.duration, a.max_results)
+    return run(a.ring, a.out, a.model, a.save_every, a.duration, a.max_results, a.threads)
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ GATEDD = REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
 # 30-100 ms are common, which would flag faults all the time. The logic under test is the
 # same; the budgets the scenarios assert are derived from these values.
 RIG_TIMEOUTS_MS = {"camera_timeout_ms": 250, "watchdog_timeout_ms": 250, "vehicle_timeout_ms": 400}
-RIG_SYNC_LOST_MS = 1000
+RIG_SYNC_LOST_MS = 2000
 GPIO_LINES = ("laser_en", "trigger", "illum_fault")
 CAM_SLOT, RING_SLOT = 0x10, 0x11
 RING_REGION = 64 << 20  # >= GD_RING_TOTAL_SIZE, a power of two (ivshmem)

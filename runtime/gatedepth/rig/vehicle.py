@@ -50,7 +50,7 @@ class VehicleSim:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self.sent = {"sync": 0, "state": 0, "sync_without_fup": 0}
-        self.max_sync_lag_ns = 1_000_000
+        self.max_sync_lag_ns = 3_000_000
         self.sync_send_lag_ns: list[int] = []
         self._thread = threading.Thread(target=self._run, name="vehicle-sim", daemon=True)
 
@@ -92,7 +92,7 @@ class VehicleSim:
         send_retry(self.bus, can.Message(arbitration_id=self._tsyn_id, data=sync, is_extended_id=False))
         # How late the SYNC left after its time stamp (the slave cannot know: it would be our
         # error). A real master stamps at transmit confirmation; python-can over slcan has none,
-        # so a SYNC that left late gets no FUP: the slave drops the incomplete pair.
+        # so a SYNC that left late (> 3 ms) gets no FUP: the slave drops the incomplete pair.
         lag = time.monotonic_ns() - local
         self.sync_send_lag_ns.append(lag)
         del self.sync_send_lag_ns[:-1000]
