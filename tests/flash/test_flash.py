@@ -245,7 +245,7 @@ def test_bundle_refuses_a_model_whose_card_does_not_match(tmp_path: Path):
 
 def _bootstate(tmp_path: Path, *args: str) -> str:
     """hw/update/ecu-bootstate on the host (dash + coreutils) against a state file."""
-    conf = tmp_path / "slots.conf"
+    conf = tmp_path / "bootstate.conf"
     conf.write_text(f"GD_BOOTSTATE_DEV={tmp_path / 'state'}\nGD_ATTEMPTS=2\n")
     env = {"PATH": "/usr/bin:/bin", "GD_SLOTS_CONF": str(conf), "GD_RUN_DIR": str(tmp_path)}
     proc = subprocess.run(
