@@ -36,16 +36,6 @@ def shipped_model() -> Path | None:
     return next((p for p in (PAPER_MODEL, REALTIME_MODEL) if p.exists()), None)
 
 
-def model_mae_limit(model: Path, margin: float = 2.0) -> float:
-    """MAE bound for a model in the rig: its own card's worst simulated INT8 test MAE x margin."""
-    card = json.loads(model.with_suffix(".json").read_text())
-    maes = [m["mae"] for split in card.get("metrics_sim_test", {}).values()
-            for name, m in split.items() if name.endswith("int8")]
-    if not maes:
-        raise ValueError(f"{model.with_suffix('.json')}: no simulated INT8 test metrics")
-    return margin * max(maes)
-
-
 class DecoderChooser:
     """Model for the gates it is bound to, least squares (with a warning) for any other."""
 
