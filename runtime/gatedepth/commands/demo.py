@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from gatedepth.cli import CommandError
-from gatedepth.model_runtime import DEFAULT_MODEL
+from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -27,7 +27,9 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=["auto", "rig", "host"], default="auto",
                    help="rig: gatedd in the QEMU VM; host: gatedd on the host; auto: the rig if it can run")
     p.add_argument("--live", action="store_true", help="print per-frame latency and rate while running")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="INT8 ONNX model (card beside it)")
+    p.add_argument("--model", type=Path, default=None,
+                   help=f"INT8 ONNX model, card beside it (default: {PAPER_MODEL.name}, "
+                        f"else {REALTIME_MODEL.name})")
     p.add_argument("--seed", type=int, default=1, help="which simulated street")
     p.epilog = "example: gatedepth demo --out out/demo --seconds 20 --live"
 
@@ -84,9 +86,13 @@ def run(args: argparse.Namespace) -> int:
         import shutil
 
         shutil.rmtree(rt_out)
-    model = args.model if args.model and Path(args.model).exists() else None
+    from gatedepth.rig.depth_runtime import shipped_model
+
+    if args.model is not None and not Path(args.model).exists():
+        raise CommandError(f"--model {args.model}: no such file")
+    model = args.model or shipped_model()
     if model is None:
-        print(f"demo: warning: no INT8 model at {args.model}; depth falls back to least squares")
+        print(f"demo: warning: no INT8 model in {PAPER_MODEL.parent}; depth falls back to least squares")
     try:
         source.wait_ready(session.camera.gates, timeout=120)
         cmd = [sys.executable, "-m", "gatedepth.rig.depth_runtime", "--ring", str(session.ring_path),
@@ -107,7 +113,11 @@ def run(args: argparse.Namespace) -> int:
     results = [json.loads(x) for x in (rt_out / "results.jsonl").read_text().splitlines() if '"seq"' in x]
     if not results:
         raise CommandError(f"the depth runtime decoded nothing (see {rt_out})")
-    per_image, best = [], None
+    from gatedepth.decoders import LsqDecoder
+    from gatedepth.gates import GateConfig
+
+    per_image, per_lsq, best = [], [], None
+    lsq = LsqDecoder()
     for r in results:
         s = served.get(r["seq"])
         if not r.get("saved") or s is None:
@@ -116,13 +126,21 @@ def run(args: argparse.Namespace) -> int:
         gt = source.scenes[s.scene].depth
         m = compute_metrics(depth, gt)
         per_image.append(m)
+        if r["decoder"] != "lsq":  # the paper's baseline on the same frame sets, for comparison
+            _, fs = source.frame_set(s.gates, s.scene)
+            imgs = np.stack([fs[k] if s.laser[k] else fs[3] for k in range(3)] + [fs[3]])
+            d, v = lsq.decode(imgs[:3], imgs[3], GateConfig.from_ring_fields(s.gates, s.config_id))
+            per_lsq.append(compute_metrics(np.where(v, d, 0.0), gt))
         if best is None:
             best = (r, s, depth, gt)
     if best is None:
         raise CommandError("no decoded frame set could be matched to the simulated ground truth")
     decoders = sorted({r["decoder"] for r in results})
     label = f"{session.mode} {'+'.join(decoders)}"
-    table = format_table([(label, aggregate(per_image))],
+    rows = [(label, aggregate(per_image))]
+    if per_lsq:
+        rows.append(("lsq, same frame sets", aggregate(per_lsq)))
+    table = format_table(rows,
                          title=f"gatedepth demo: {len(per_image)} frame sets scored against the simulated "
                                "ground truth (3-150 m)")
     print(table)
