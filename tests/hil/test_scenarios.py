@@ -400,6 +400,12 @@ def test_8_daemon_killed_supervisor_restarts_in_standby_laser_off_until_configur
     assert rig.gpio.value() == 0
     assert all(e[1] == 0 for e in rig.gpio.since(t0 + 5 * 10**8))
     assert all(st["State"] == STATE_STANDBY for _, st in statuses(rig, time.time() - 0.8))
+    # The restarted daemon still knows which freshness values it accepted: a recorded mode
+    # command (freshness 1, as a tool without state sends it) is a replay, and changes nothing.
+    r = _tool_with(rig, ["mode", "run"], state=rig.work / "no-such-freshness.json")
+    assert r.returncode != 0 and "replay" in r.stdout + r.stderr, r.stdout + r.stderr
+    time.sleep(0.5)
+    assert rig.gpio.value() == 0
     r = rig.tool("mode", "run")
     assert r.returncode == 0, r.stdout + r.stderr
     wait_status(rig, lambda st: st["State"] == STATE_RUNNING and st["LaserOn"] == 1, 10)
