@@ -1,5 +1,7 @@
 """The depth runtime as the rig runs it: frame ring -> newest frame set -> decoder -> depth.
 
+It reads through the project's ring reader (:class:`gatedepth.ring.RingReader`), copies the
+images out of the slot and keeps them only if the slot's seqlock still holds afterwards.
 A separate process (``python -m gatedepth.rig.depth_runtime``) so that it can be killed and
 restarted mid-run (scenario 7) and so its CPU use is its own. It always takes the newest
 frame set (it is slower than 30 Hz on these cores), counts the ones it skipped and the torn
@@ -26,7 +28,7 @@ import numpy as np
 
 from gatedepth.decoders import Decoder, LsqDecoder
 from gatedepth.gates import GateConfig
-from gatedepth.rig.ringview import FrameSetCopy, RingView
+from gatedepth.ring import RingError, RingReader
 
 
 def shipped_model() -> Path | None:
@@ -68,59 +70,65 @@ def digest(images: np.ndarray) -> list[str]:
     return [hashlib.sha256(np.ascontiguousarray(im).tobytes()).hexdigest()[:16] for im in images]
 
 
+def open_reader(ring: Path, deadline: float) -> RingReader | None:
+    """gatedd's ring through the project's reader, once the daemon has created it."""
+    while True:
+        try:
+            return RingReader(ring)
+        except RingError:
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.05)
+
+
 def run(ring: Path, out: Path, model_path: Path | None, save_every: int, duration: float,
         max_results: int, threads: int = 1) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "depth").mkdir(exist_ok=True)
     deadline = time.monotonic() + duration if duration > 0 else float("inf")
-    while not ring.exists():
-        if time.monotonic() > deadline:
-            return 1
-        time.sleep(0.05)
-    view = RingView(ring)
+    reader = open_reader(ring, deadline)
+    if reader is None:
+        print(f"depth runtime: no frame ring at {ring}", file=sys.stderr)
+        return 1
     chooser = DecoderChooser(model_path, threads)
     last, session, torn, done = 0, None, 0, 0
     log = (out / "results.jsonl").open("a", buffering=1)
     log.write(json.dumps({"event": "start", "pid": os.getpid(), "host_ns": time.monotonic_ns(),
                           "model": chooser.model is not None, "model_error": chooser.model_error}) + "\n")
     while time.monotonic() < deadline and (max_results <= 0 or done < max_results):
-        if not view.ready():
-            time.sleep(0.01)
+        fs = reader.wait(timeout_s=0.5, poll_s=0.004)  # the newest frame set not yet returned
+        if fs is None:
             continue
-        s = view.session
-        if s != session:  # a restarted daemon: its numbering starts again
-            session, last = s, 0
         t0 = time.perf_counter()
-        fs, was_torn = view.copy_latest(after=last)
-        if was_torn:
+        if fs.session != session:  # a restarted daemon: its numbering starts again
+            session, last = fs.session, 0
+        images = fs.images.copy()
+        if not fs.valid():  # the producer lapped the slot while we copied: never use it
             torn += 1
             continue
-        if fs is None:
-            time.sleep(0.002)
-            continue
+        read_ns = time.monotonic_ns()
         t_read = time.perf_counter()
-        fs = FrameSetCopy(meta=fs.meta, images=fs.images, read_host_ns=fs.read_host_ns,
-                          skipped=fs.meta.seq - last - 1 if last else 0)
-        gates = GateConfig.from_ring_fields(fs.meta.gates, fs.meta.config_id)
+        skipped = fs.seq - last - 1 if last else 0
+        gates = GateConfig.from_ring_fields(fs.gates.tolist(), fs.config_id)
         name, dec = chooser.choose(gates)
-        depth, valid = dec.decode(fs.images[:3], fs.images[3], gates)
+        depth, valid = dec.decode(images[:3], images[3], gates)
         t_dec = time.perf_counter()
         depth = np.where(valid, depth, 0.0).astype(np.float32)
         rec = {
-            "seq": fs.meta.seq, "session": session, "config_id": fs.meta.config_id, "decoder": name,
-            "skipped": fs.skipped, "torn_total": torn, "flags": fs.meta.flags,
-            "vehicle_time_ns": fs.meta.vehicle_time_ns, "read_host_ns": fs.read_host_ns,
+            "seq": fs.seq, "session": session, "config_id": fs.config_id, "decoder": name,
+            "skipped": skipped, "torn_total": torn + reader.torn, "flags": fs.flags,
+            "vehicle_time_ns": fs.vehicle_time_ns, "read_host_ns": read_ns,
             "done_host_ns": time.monotonic_ns(), "read_s": t_read - t0, "decode_s": t_dec - t_read,
-            "valid_share": float(valid.mean()), "digest": digest(fs.images),
+            "valid_share": float(valid.mean()), "digest": digest(images),
         }
         if save_every > 0 and done % save_every == 0:
-            np.save(out / "depth" / f"{session}-{fs.meta.seq}.npy", depth.astype(np.float16))
+            np.save(out / "depth" / f"{session}-{fs.seq}.npy", depth.astype(np.float16))
             rec["saved"] = True
         log.write(json.dumps(rec) + "\n")
-        last = fs.meta.seq
+        last = fs.seq
         done += 1
     log.close()
-    view.close()
+    reader.close()
     return 0
 
 
