@@ -138,15 +138,20 @@ def test_power_cut_during_boot_state_switch_keeps_old_slot(ecu_vm: Ecu):
     assert_consistent(after, "A", "1.0.0")
 
 
-def test_power_cuts_after_switch_and_during_first_boot_end_in_the_complete_new_slot(ecu_vm: Ecu):
-    cut = ecu_vm.boot(job=INSTALL.format("v3.gdb") + "; sleep 600", kill_at="ECU-PHASE switched")
+def test_power_cuts_after_switch_in_first_boot_and_in_mark_good_end_in_the_complete_new_slot(ecu_vm: Ecu):
+    install = "ecu-install --attempts 3 /mnt/bundles/v3.gdb && touch /run/gatedepth/reboot; sleep 600"
+    cut = ecu_vm.boot(job=install, kill_at="ECU-PHASE switched")
     assert cut.killed_at, cut.markers()
     s = state(ecu_vm)
-    assert (s["primary"], s["B"], s["attempts"]) == ("B", "trying", "2"), s
+    assert (s["primary"], s["B"], s["attempts"]) == ("B", "trying", "3"), s
     first = ecu_vm.boot(pause="firstboot", kill_at="ECU-PAUSED phase=firstboot")
     assert first.killed_at and first.marker("ECU-BOOT slot=B mode=trying"), first.markers()
     s = state(ecu_vm)
-    assert (s["primary"], s["B"], s["attempts"]) == ("B", "trying", "1"), "the cut boot used up one attempt"
+    assert (s["primary"], s["B"], s["attempts"]) == ("B", "trying", "2"), "the cut boot used up one attempt"
+    marking = ecu_vm.boot(pause="mark-good", kill_at="ECU-PAUSED phase=mark-good")
+    assert marking.killed_at and marking.marker("ECU-HEALTH ok"), marking.markers()
+    s = state(ecu_vm)
+    assert (s["primary"], s["B"], s["attempts"]) == ("B", "trying", "1"), "torn mark-good: still on trial"
     after = ecu_vm.boot(job="ecu-verify-slot")
     assert after.marker("ECU-BOOT slot=B mode=trying"), after.markers()
     assert after.marker("ECU-MARK good slot=B"), after.markers()
