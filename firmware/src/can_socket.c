@@ -1,8 +1,12 @@
-/* Thin SocketCAN CAN_RAW socket: bind by interface name, poll-friendly reads, bounded ENOBUFS retry. */
+/*
+ * Thin SocketCAN CAN_RAW socket: bind by interface name, poll-friendly reads stamped at kernel
+ * reception (SO_TIMESTAMPNS, converted to CLOCK_MONOTONIC), bounded ENOBUFS retry.
+ */
 #define _DEFAULT_SOURCE
 #include "gatedepth/can_socket.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <net/if.h>
 #include <poll.h>
 #include <stdlib.h>
@@ -17,6 +21,7 @@
 
 struct gd_cansock {
 	int fd;
+	uint64_t stamped, unstamped;
 };
 
 struct gd_cansock *gd_cansock_open(const char *ifname)
@@ -39,16 +44,30 @@ struct gd_cansock *gd_cansock_open(const char *ifname)
 	addr.can_ifindex = ifr.ifr_ifindex;
 	if (bind(fd, (struct sockaddr *)&addr, sizeof(addr)) != 0)
 		goto fail;
-	struct gd_cansock *s = malloc(sizeof(*s));
-	if (!s)
-		goto fail;
-	s->fd = fd;
-	return s;
+	return gd_cansock_adopt(fd);
 fail:;
 	int e = errno;
 	close(fd);
 	errno = e;
 	return NULL;
+}
+
+struct gd_cansock *gd_cansock_adopt(int fd)
+{
+	int on = 1, fl = fcntl(fd, F_GETFL);
+
+	/* best effort: without it every frame falls back to the read time (counted) */
+	(void)setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof(on));
+	struct gd_cansock *s = calloc(1, sizeof(*s));
+	if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) != 0 || !s) {
+		int e = errno;
+		free(s);
+		close(fd);
+		errno = e ? e : ENOMEM;
+		return NULL;
+	}
+	s->fd = fd;
+	return s;
 }
 
 void gd_cansock_close(struct gd_cansock *s)
@@ -64,11 +83,42 @@ int gd_cansock_fd(const struct gd_cansock *s)
 	return s->fd;
 }
 
-static uint64_t mono_now(void)
+static uint64_t clock_ns(clockid_t id)
 {
 	struct timespec t;
-	clock_gettime(CLOCK_MONOTONIC, &t);
+	clock_gettime(id, &t);
 	return (uint64_t)t.tv_sec * 1000000000ull + (uint64_t)t.tv_nsec;
+}
+
+uint64_t gd_cansock_rx_mono(const struct msghdr *msg, uint64_t real_now_ns, uint64_t mono_now_ns, int *from_kernel)
+{
+	const struct timespec *ts = NULL;
+
+	if (from_kernel)
+		*from_kernel = 0;
+	if (!msg || (msg->msg_flags & MSG_CTRUNC))
+		return mono_now_ns;
+	/* CMSG_NXTHDR takes a non-const msghdr; the header is only read */
+	for (struct cmsghdr *c = CMSG_FIRSTHDR(msg); c; c = CMSG_NXTHDR((struct msghdr *)msg, c)) {
+		if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS &&
+		    c->cmsg_len >= CMSG_LEN(sizeof(struct timespec))) {
+			ts = (const struct timespec *)(const void *)CMSG_DATA(c);
+			break;
+		}
+	}
+	if (!ts || ts->tv_sec < 0 || ts->tv_nsec < 0 || ts->tv_nsec >= 1000000000L)
+		return mono_now_ns;
+	struct timespec stamp;
+	memcpy(&stamp, ts, sizeof(stamp)); /* control data need not be aligned for timespec */
+	uint64_t real = (uint64_t)stamp.tv_sec * 1000000000ull + (uint64_t)stamp.tv_nsec;
+	if (real > real_now_ns)
+		return mono_now_ns;
+	uint64_t age = real_now_ns - real;
+	if (age > GD_CANSOCK_MAX_STAMP_AGE_NS || age > mono_now_ns)
+		return mono_now_ns;
+	if (from_kernel)
+		*from_kernel = 1;
+	return mono_now_ns - age;
 }
 
 int gd_cansock_read(struct gd_cansock *s, struct gd_can_frame *f, int timeout_ms, uint64_t *mono_ns)
@@ -82,11 +132,27 @@ int gd_cansock_read(struct gd_cansock *s, struct gd_can_frame *f, int timeout_ms
 			return 0;
 	}
 	struct can_frame cf;
-	ssize_t n = read(s->fd, &cf, sizeof(cf));
+	union {
+		char buf[CMSG_SPACE(sizeof(struct timespec)) + CMSG_SPACE(3 * sizeof(struct timespec))];
+		struct cmsghdr align;
+	} ctrl;
+	struct iovec iov = {.iov_base = &cf, .iov_len = sizeof(cf)};
+	struct msghdr msg = {.msg_iov = &iov, .msg_iovlen = 1, .msg_control = ctrl.buf,
+			     .msg_controllen = sizeof(ctrl.buf)};
+	ssize_t n = recvmsg(s->fd, &msg, 0);
 	if (n < 0)
 		return (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) ? 0 : -1;
+	/* the offset REALTIME - MONOTONIC, sampled as close to the read as possible */
+	uint64_t real_now = clock_ns(CLOCK_REALTIME);
+	uint64_t mono_now = clock_ns(CLOCK_MONOTONIC);
+	int kernel;
+	uint64_t t = gd_cansock_rx_mono(&msg, real_now, mono_now, &kernel);
+	if (kernel)
+		s->stamped++;
+	else
+		s->unstamped++;
 	if (mono_ns)
-		*mono_ns = mono_now();
+		*mono_ns = t;
 	if ((size_t)n != sizeof(cf) || (cf.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) ||
 	    cf.can_dlc > CAN_MAX_DLEN)
 		return 0;
@@ -96,6 +162,9 @@ int gd_cansock_read(struct gd_cansock *s, struct gd_can_frame *f, int timeout_ms
 	memcpy(f->data, cf.data, cf.can_dlc);
 	return 1;
 }
+
+uint64_t gd_cansock_stamped(const struct gd_cansock *s) { return s->stamped; }
+uint64_t gd_cansock_unstamped(const struct gd_cansock *s) { return s->unstamped; }
 
 int gd_cansock_write(struct gd_cansock *s, const struct gd_can_frame *f)
 {

@@ -49,6 +49,13 @@
  * window of N would refuse up to N - 1 of a sender's next frames after a crash.
  */
 #define FRESH_WINDOW 1u
+/*
+ * CanTSyn minimum-delay filter (timesync.h): the least-delayed SYNC of the last second gives
+ * the time base, so one SYNC held up by the bus, the serial adapter or the scheduler does not
+ * pull every frame set's vehicle time late; a step back over 250 ms is the master's own.
+ */
+#define SYNC_FILTER_WINDOW_NS 1000000000ull
+#define SYNC_FILTER_STEP_NS 250000000ull
 
 static const uint32_t secured_ids[] = {GD_CAN_ID_GATE_TIMING, GD_CAN_ID_GATE_PULSE, GD_CAN_ID_CONFIG_COMMIT,
 				       GD_CAN_ID_MODE_COMMAND};
@@ -70,7 +77,14 @@ struct daemon {
 	int waiting;
 	uint64_t expose_ns;
 	struct gd_exposure cur;
-	uint64_t programmed_for; /* frame set whose plan the camera has, 0 = none */
+	uint64_t programmed_for; /* frame set that last (re)programmed the camera, 0 = none */
+	/* the gates the camera was last programmed with (valid if cam_programmed): a set is exposed
+	 * only after its own plan went down the control line, whatever the sequencer flagged */
+	int cam_programmed;
+	struct gd_gate_config cam_gates;
+	/* vehicle time of the last published synced set: never runs backwards */
+	uint64_t last_vehicle_ns;
+	uint64_t vehicle_clamped;
 	/* the frame set being written */
 	int set_open;
 	struct gd_ring_meta meta;
@@ -155,6 +169,23 @@ static void close_set(struct daemon *d, int publish)
 			flags |= GD_FRAME_FLAG_CAMERA_ERROR;
 		if (d->rx && gd_canrx_sync_state(d->rx, (uint64_t)d->meta.mono_time_ns) == GD_SYNC_SYNCED &&
 		    gd_canrx_vehicle_time(d->rx, (uint64_t)d->meta.mono_time_ns, &vt) == 0) {
+			/*
+			 * Consecutive sets must not run backwards. The time slave's minimum-delay
+			 * filter keeps resync steps to a few ms (less than the 33 ms between sets);
+			 * whatever is left is held at the previous value + 1 ns (counted). A step back
+			 * beyond the filter's step limit is the master's time being set back: taken
+			 * as it is (logged), else the stamps would freeze until it caught up.
+			 */
+			if (d->last_vehicle_ns && vt <= d->last_vehicle_ns) {
+				if (d->last_vehicle_ns - vt <= SYNC_FILTER_STEP_NS) {
+					vt = d->last_vehicle_ns + 1;
+					d->vehicle_clamped++;
+				} else {
+					gd_log(GD_LOG_WARNING, "timesync: vehicle time stepped back %.3f s (master time set back)",
+					       (double)(d->last_vehicle_ns - vt) / 1e9);
+				}
+			}
+			d->last_vehicle_ns = vt;
 			flags |= GD_FRAME_FLAG_SYNCED;
 			d->meta.vehicle_time_ns = (int64_t)vt;
 		}
@@ -198,6 +229,21 @@ static void camera_failed(struct daemon *d, const char *what)
 	gd_interlock_set(d->il, GD_FAULT_CAMERA_ERROR, 1);
 }
 
+/* Field by field: the struct has padding after config_id. */
+static int same_gates(const struct gd_gate_config *a, const struct gd_gate_config *b)
+{
+	if (a->config_id != b->config_id)
+		return 0;
+	for (unsigned i = 0; i < GD_GATED_SLICES; i++) {
+		const struct gd_slice_gate *x = &a->slice[i], *y = &b->slice[i];
+
+		if (x->delay_ns != y->delay_ns || x->gate_width_ns != y->gate_width_ns ||
+		    x->pulse_width_ns != y->pulse_width_ns || x->pulse_count != y->pulse_count)
+			return 0;
+	}
+	return 1;
+}
+
 static void sensor_tick(struct daemon *d)
 {
 	uint64_t now = gd_mono_ns();
@@ -237,9 +283,21 @@ static void sensor_tick(struct daemon *d)
 		d->set_open = 1;
 		d->set_laser_all = 1;
 		d->set_error = 0;
-		if (d->cam && (ex.plan_changed || !d->programmed_for)) {
-			if (gd_camera_program(d->cam, &ex.plan->gates) != 0)
+		/*
+		 * Program whenever the camera does not hold exactly this set's gates (a plan the
+		 * sequencer applied without flagging plan_changed, a failed PROGRAM) — before the
+		 * set's first EXPOSE, on the same control line, so the camera sees them in order.
+		 */
+		if (d->cam && (ex.plan_changed || !d->cam_programmed ||
+			       !same_gates(&d->cam_gates, &ex.plan->gates))) {
+			if (gd_camera_program(d->cam, &ex.plan->gates) != 0) {
 				camera_failed(d, "PROGRAM could not be sent");
+				d->cam_programmed = 0; /* sent again at the next boundary */
+				d->set_error = 1;
+			} else {
+				d->cam_gates = ex.plan->gates;
+				d->cam_programmed = 1;
+			}
 			d->programmed_for = ex.frame_set;
 		}
 	}
@@ -472,6 +530,8 @@ static int setup(struct daemon *d)
 		p.tsyn.time_domain = (uint8_t)d->cfg.time_domain;
 		p.tsyn.fup_timeout_ns = d->cfg.fup_timeout_ns;
 		p.tsyn.sync_lost_ns = d->cfg.sync_lost_ns;
+		p.tsyn.filter_window_ns = SYNC_FILTER_WINDOW_NS;
+		p.tsyn.filter_step_ns = SYNC_FILTER_STEP_NS;
 		d->rx = gd_canrx_new(&p);
 		memset(p.key, 0, sizeof(p.key));
 		if (d->rx)
@@ -575,6 +635,10 @@ static int run(struct daemon *d)
 	gd_log(GD_LOG_NOTICE, "stopped after %llu frame sets (%llu camera timeouts, %llu exposures refused by the budget)",
 	       (unsigned long long)d->published, (unsigned long long)d->camera_timeouts,
 	       (unsigned long long)gd_safety_refused(gd_sequencer_safety(d->seq)));
+	if (d->can)
+		gd_log(GD_LOG_NOTICE, "can: %llu frames stamped by the kernel, %llu at read time; vehicle time held "
+		       "%llu times", (unsigned long long)gd_cansock_stamped(d->can),
+		       (unsigned long long)gd_cansock_unstamped(d->can), (unsigned long long)d->vehicle_clamped);
 	return d->exit_code;
 }
 

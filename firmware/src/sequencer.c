@@ -25,6 +25,7 @@ struct gd_sequencer {
 	uint64_t done;   /* frame sets completed */
 	unsigned next_k; /* next exposure of the set in flight (0 = at a boundary) */
 	int in_set;
+	int changed; /* a plan applied between sets: the next boundary reports plan_changed */
 	uint32_t last_pulses, last_width;
 };
 
@@ -238,6 +239,7 @@ enum gd_ack_result gd_sequencer_commit(struct gd_sequencer *s, const struct gd_g
 	}
 	if (!s->in_set) { /* no set in flight: this is a boundary */
 		s->active = p;
+		s->changed = 1; /* the camera still has the old gates: the next set must program it */
 		gd_log(GD_LOG_NOTICE, "sequencer: config %u applied (no frame set in flight)", p.config_id);
 	} else {
 		s->pending = p;
@@ -286,6 +288,10 @@ int gd_sequencer_next(struct gd_sequencer *s, uint64_t now_ns, struct gd_exposur
 			ex->plan_changed = 1;
 			gd_log(GD_LOG_NOTICE, "sequencer: config %u applied at frame set %llu", s->active.config_id,
 			       (unsigned long long)(s->done + 1));
+		}
+		if (s->changed) {
+			ex->plan_changed = 1;
+			s->changed = 0;
 		}
 		gd_safety_frame_set_begin(s->safety);
 		ex->boundary = 1;

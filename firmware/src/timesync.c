@@ -26,6 +26,9 @@ struct gd_timesync {
 	int synced_once;
 	uint64_t base_global; /* global time at the last FUP */
 	uint64_t base_mono;   /* local monotonic time at the last FUP */
+	/* accepted pairs (global, mono at FUP) for the minimum-delay filter, newest at hist[head - 1] */
+	struct { uint64_t global, mono; } hist[GD_TSYN_FILTER_PAIRS];
+	unsigned n_hist, head;
 
 	uint64_t counts[GD_TSYN_RESULT_COUNT];
 };
@@ -37,6 +40,8 @@ void gd_timesync_params_default(struct gd_timesync_params *p)
 	p->max_seq_jump = 1;
 	p->fup_timeout_ns = 100ull * 1000000ull;
 	p->sync_lost_ns = 3ull * NSEC_PER_SEC;
+	p->filter_window_ns = 0;
+	p->filter_step_ns = 250ull * 1000000ull;
 }
 
 struct gd_timesync *gd_timesync_new(const struct gd_timesync_params *p)
@@ -116,8 +121,18 @@ static enum gd_tsyn_result handle_fup(struct gd_timesync *ts, const struct gated
 	if (m->fup_time_nsec >= NSEC_PER_SEC)
 		return count(ts, GD_TSYN_ERR_NSEC);
 	uint64_t sec = (uint64_t)ts->pend_sec + ((uint64_t)m->fup_overflow_sec << 32);
-	ts->base_global = sec * NSEC_PER_SEC + m->fup_time_nsec + (mono - ts->pend_mono);
+	uint64_t global = sec * NSEC_PER_SEC + m->fup_time_nsec + (mono - ts->pend_mono);
+	uint64_t predicted;
+	if (ts->synced_once && gd_timesync_vehicle_time(ts, mono, &predicted) == 0 &&
+	    (int64_t)(predicted - global) > (int64_t)ts->p.filter_step_ns)
+		ts->n_hist = 0; /* the master's time stepped back: older pairs no longer apply */
+	ts->base_global = global;
 	ts->base_mono = mono;
+	ts->hist[ts->head].global = global;
+	ts->hist[ts->head].mono = mono;
+	ts->head = (ts->head + 1) % GD_TSYN_FILTER_PAIRS;
+	if (ts->n_hist < GD_TSYN_FILTER_PAIRS)
+		ts->n_hist++;
 	ts->synced_once = 1;
 	ts->sync_pending = 0;
 	return count(ts, GD_TSYN_OK_FUP);
@@ -155,10 +170,19 @@ int gd_timesync_vehicle_time(const struct gd_timesync *ts, uint64_t mono_ns, uin
 		errno = EAGAIN;
 		return -1;
 	}
-	if (mono_ns >= ts->base_mono)
-		*vehicle_ns = ts->base_global + (mono_ns - ts->base_mono);
-	else
-		*vehicle_ns = ts->base_global - (ts->base_mono - mono_ns);
+	/* modulo-2^64 arithmetic: exact whenever the true result is in range, either side of the FUP */
+	uint64_t best = ts->base_global + mono_ns - ts->base_mono;
+	if (ts->p.filter_window_ns) {
+		for (unsigned i = 0; i < ts->n_hist; i++) {
+			unsigned j = (ts->head + GD_TSYN_FILTER_PAIRS - 1 - i) % GD_TSYN_FILTER_PAIRS;
+			if (ts->base_mono - ts->hist[j].mono > ts->p.filter_window_ns)
+				break; /* older ones are older still */
+			uint64_t est = ts->hist[j].global + mono_ns - ts->hist[j].mono;
+			if ((int64_t)(est - best) > 0)
+				best = est;
+		}
+	}
+	*vehicle_ns = best;
 	return 0;
 }
 

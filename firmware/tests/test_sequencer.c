@@ -213,6 +213,42 @@ static void test_commit_applies_only_at_boundary(void **state)
 	gd_sequencer_free(s);
 }
 
+/*
+ * HIL scenario 2 flake: a commit that lands after a set was completed (ambient frame in) and
+ * before the next tick is applied at once; the next boundary must still say plan_changed, or
+ * the daemon exposes a set labelled with the new id on the old camera gates.
+ */
+static void test_commit_between_sets_flags_the_next_boundary(void **state)
+{
+	struct gd_sequencer *s = new_seq();
+	struct gd_gate_config c2 = CAL;
+	struct gd_exposure ex;
+	uint16_t d;
+
+	(void)state;
+	c2.config_id = 42;
+	c2.slice[0].delay_ns = 100;
+	gd_sequencer_mode(s, GD_MODE_RUN);
+	for (int k = 0; k < 4; k++)
+		assert_int_equal(gd_sequencer_next(s, 1 + (uint64_t)k, &ex), 1);
+	gd_sequencer_set_done(s); /* set 1 published; set 2 not begun */
+	assert_int_equal(gd_sequencer_commit(s, &c2, &d), GD_ACK_OK);
+	assert_int_equal(gd_sequencer_next(s, 10, &ex), 1);
+	assert_true(ex.boundary);
+	assert_int_equal(ex.frame_set, 2);
+	assert_int_equal(ex.plan->config_id, 42);
+	assert_true(ex.plan_changed);
+	for (int k = 1; k < 4; k++) {
+		assert_int_equal(gd_sequencer_next(s, 10 + (uint64_t)k, &ex), 1);
+		assert_false(ex.plan_changed);
+	}
+	gd_sequencer_set_done(s);
+	assert_int_equal(gd_sequencer_next(s, 20, &ex), 1);
+	assert_true(ex.boundary);
+	assert_false(ex.plan_changed); /* flagged once */
+	gd_sequencer_free(s);
+}
+
 static void test_commit_in_standby_applies_now_and_bad_is_not_applied(void **state)
 {
 	struct gd_sequencer *s = new_seq();
@@ -308,6 +344,7 @@ int main(void)
 		cmocka_unit_test_setup(test_budget_rejects_not_clips, setup),
 		cmocka_unit_test_setup(test_starts_in_standby_and_runs, setup),
 		cmocka_unit_test_setup(test_commit_applies_only_at_boundary, setup),
+		cmocka_unit_test_setup(test_commit_between_sets_flags_the_next_boundary, setup),
 		cmocka_unit_test_setup(test_commit_in_standby_applies_now_and_bad_is_not_applied, setup),
 		cmocka_unit_test_setup(test_states_follow_faults_and_mode, setup),
 		cmocka_unit_test_setup(test_runtime_budget_turns_laser_off, setup),

@@ -124,6 +124,60 @@ static void test_sync_lost_after_timeout(void **state)
 	gd_timesync_free(ts);
 }
 
+/* The master sends a pair for its instant T (local clock), SYNC received d late, FUP 2 ms after. */
+static void delayed_pair(struct gd_timesync *ts, uint8_t seq, uint64_t off, uint64_t T, uint64_t d)
+{
+	uint64_t g = off + T;
+	pair(ts, seq & 0xF, (uint32_t)(g / S), (uint32_t)(g % S), T + d, T + d + 2 * MS);
+}
+
+static struct gd_timesync *new_filtered(void)
+{
+	struct gd_timesync_params p;
+	gd_timesync_params_default(&p);
+	p.filter_window_ns = 1 * S;
+	struct gd_timesync *ts = gd_timesync_new(&p);
+	assert_non_null(ts);
+	return ts;
+}
+
+/* Late SYNC stamps pull the plain slave late; the filter keeps the least-delayed pair. */
+static void test_min_delay_filter(void **state)
+{
+	(void)state;
+	const uint64_t off = 1700000000ull * S, d[] = {2 * MS, 30 * MS, 25 * MS, 40 * MS, 9 * MS, 35 * MS};
+	struct gd_timesync *plain = new_default(), *filt = new_filtered();
+	uint64_t vt;
+	for (unsigned i = 0; i < 6; i++) {
+		uint64_t T = 10 * S + i * 100 * MS;
+		delayed_pair(plain, (uint8_t)i, off, T, d[i]);
+		delayed_pair(filt, (uint8_t)i, off, T, d[i]);
+	}
+	uint64_t t = 10 * S + 533 * MS;
+	assert_int_equal(gd_timesync_vehicle_time(plain, t, &vt), 0);
+	assert_int_equal(vt, off + t - 35 * MS); /* the last pair's delay */
+	assert_int_equal(gd_timesync_vehicle_time(filt, t, &vt), 0);
+	assert_int_equal(vt, off + t - 2 * MS); /* the best pair's */
+	/* pairs 6..13 all 20 ms late, the last FUP at 11.322 s: the 2 ms pair (FUP at 10.004 s) has left
+	 * the 1 s window, the 9 ms one (FUP at 10.411 s) is still in it */
+	for (unsigned i = 6; i < 14; i++)
+		delayed_pair(filt, (uint8_t)i, off, 10 * S + i * 100 * MS, 20 * MS);
+	t = 11 * S + 450 * MS;
+	assert_int_equal(gd_timesync_vehicle_time(filt, t, &vt), 0);
+	assert_int_equal(vt, off + t - 9 * MS);
+	/* the master's time set back 10 s: taken at once, not masked by the older pairs */
+	delayed_pair(filt, 14, off - 10 * S, 11 * S + 500 * MS, 20 * MS);
+	t = 11 * S + 600 * MS;
+	assert_int_equal(gd_timesync_vehicle_time(filt, t, &vt), 0);
+	assert_int_equal(vt, off - 10 * S + t - 20 * MS);
+	/* and forward: the newest pair is the larger estimate, taken as it is */
+	delayed_pair(filt, 15, off + 5 * S, 11 * S + 700 * MS, 3 * MS);
+	assert_int_equal(gd_timesync_vehicle_time(filt, 12 * S, &vt), 0);
+	assert_int_equal(vt, off + 5 * S + 12 * S - 3 * MS);
+	gd_timesync_free(plain);
+	gd_timesync_free(filt);
+}
+
 static void test_bad_crc_rejected(void **state)
 {
 	(void)state;
@@ -242,6 +296,7 @@ int main(void)
 		cmocka_unit_test(test_python_master_vectors),
 		cmocka_unit_test(test_global_time_formula),
 		cmocka_unit_test(test_sync_lost_after_timeout),
+		cmocka_unit_test(test_min_delay_filter),
 		cmocka_unit_test(test_bad_crc_rejected),
 		cmocka_unit_test(test_domain_type_dlc_filters),
 		cmocka_unit_test(test_sequence_counter_jump),

@@ -18,16 +18,49 @@ struct gd_cansock;
 /* Open and bind a CAN_RAW socket on interface ifname ("can0", "vcan0", "slcan0"). NULL + errno. */
 struct gd_cansock *gd_cansock_open(const char *ifname);
 void gd_cansock_close(struct gd_cansock *s);
+/*
+ * Adopt an already open, bound datagram fd carrying struct can_frame records (what open does
+ * after bind; tests use an AF_UNIX datagram pair, which the kernel stamps the same way).
+ * Enables SO_TIMESTAMPNS and makes it non-blocking; owns fd from here (closed on failure).
+ */
+struct gd_cansock *gd_cansock_adopt(int fd);
 
 /* The non-blocking socket fd, for poll() (POLLIN). */
 int gd_cansock_fd(const struct gd_cansock *s);
 
 /*
  * Read one frame, waiting up to timeout_ms (0: do not wait, -1: forever).
- * 1: frame read (*mono_ns = CLOCK_MONOTONIC at reception if not NULL),
- * 0: nothing (timeout, or a dropped non-classic frame), -1: error (errno).
+ * 1: frame read (*mono_ns = CLOCK_MONOTONIC at kernel reception if not NULL,
+ * see gd_cansock_rx_mono), 0: nothing (timeout, or a dropped non-classic
+ * frame), -1: error (errno).
  */
 int gd_cansock_read(struct gd_cansock *s, struct gd_can_frame *f, int timeout_ms, uint64_t *mono_ns);
+
+/*
+ * Reception time stamps. The socket asks for SO_TIMESTAMPNS: the kernel stamps
+ * each frame when the interface driver hands it to the network stack (netif_rx),
+ * independent of when the daemon's loop gets round to reading it. Linux only
+ * gives socket RX stamps in CLOCK_REALTIME (SO_TIMESTAMPNS, and the software
+ * stamp of SO_TIMESTAMPING are both ktime_get_real(); no socket option yields a
+ * CLOCK_MONOTONIC stamp), so the stamp is converted with the REALTIME - MONOTONIC
+ * offset sampled right after the read: mono = mono_now - (real_now - stamp).
+ * Only the age of the frame (real_now - stamp, microseconds) goes through the
+ * realtime clock, so an NTP step between reception and read is the only error.
+ *
+ * gd_cansock_rx_mono: the monotonic reception time from a recvmsg() result msg
+ * (its SCM_TIMESTAMPNS control message), the realtime and monotonic clocks
+ * sampled just after it (ns). Falls back to mono_now (the read time) when there
+ * is no stamp, the stamp is after real_now (clock stepped back) or older than
+ * GD_CANSOCK_MAX_STAMP_AGE_NS (clock stepped forward); *from_kernel (if not
+ * NULL) says which. Pure: no I/O, testable with a hand-built msghdr.
+ */
+#define GD_CANSOCK_MAX_STAMP_AGE_NS 10000000000ull /* 10 s: a frame queued longer is stale anyway */
+struct msghdr;
+uint64_t gd_cansock_rx_mono(const struct msghdr *msg, uint64_t real_now_ns, uint64_t mono_now_ns, int *from_kernel);
+
+/* Frames read so far with a kernel stamp / with the read-time fallback. */
+uint64_t gd_cansock_stamped(const struct gd_cansock *s);
+uint64_t gd_cansock_unstamped(const struct gd_cansock *s);
 
 /* Write one frame. 0, or -1 with errno (ENOBUFS after the bounded retries). */
 int gd_cansock_write(struct gd_cansock *s, const struct gd_can_frame *f);

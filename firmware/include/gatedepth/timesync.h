@@ -13,6 +13,17 @@
  * accepted for the first SYNC and after sync was lost), FUP sequence counter
  * equal to its SYNC's, FUP within fup_timeout after SYNC, FUP ns < 10^9.
  * Times are uint64_t nanoseconds (vehicle time: since the master's epoch).
+ *
+ * Minimum-delay filter (optional, filter_window_ns > 0): the SYNC's reception
+ * stamp can only be late (bus, serial adapter, interrupt and scheduling delay
+ * before the kernel stamps it), never early, so every pair's estimate of
+ * vehicle(t) errs on the low side by that pair's SYNC delay. With the filter,
+ * vehicle(t) is the largest of the estimates of the accepted pairs whose FUP
+ * came within filter_window_ns before the last one (up to GD_TSYN_FILTER_PAIRS):
+ * the least-delayed pair wins (the NTP clock-filter idea). The price is the
+ * local/master rate difference over the window (100 ppm x 1 s = 0.1 ms). A pair
+ * that puts the time more than filter_step_ns before the filtered estimate is
+ * a master time step back: the history is dropped and that pair is taken.
  */
 #ifndef GATEDEPTH_TIMESYNC_H
 #define GATEDEPTH_TIMESYNC_H
@@ -29,9 +40,13 @@ struct gd_timesync_params {
 	uint64_t sync_lost_ns;       /* synced -> lost after this long without a valid pair */
 	const uint8_t *sync_data_ids; /* 16 entries; NULL = the DBC's list */
 	const uint8_t *fup_data_ids;  /* 16 entries; NULL = the DBC's list */
+	uint64_t filter_window_ns;    /* 0: the last pair alone (plain CanTSyn) */
+	uint64_t filter_step_ns;      /* a step back larger than this resets the filter */
 };
 
-/* Fill params with defaults: domain 0, jump 1, FUP timeout 100 ms, lost 3 s. */
+#define GD_TSYN_FILTER_PAIRS 32
+
+/* Fill params with defaults: domain 0, jump 1, FUP timeout 100 ms, lost 3 s, no filter (step 250 ms). */
 void gd_timesync_params_default(struct gd_timesync_params *p);
 
 enum gd_tsyn_result {
