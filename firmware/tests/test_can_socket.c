@@ -10,6 +10,7 @@
 #include <stddef.h>
 #include <cmocka.h>
 
+#include <errno.h>
 #include <string.h>
 #include <sys/socket.h>
 #include <time.h>
@@ -139,12 +140,22 @@ static void test_read_keeps_kernel_reception_time(void **state)
 	assert_int_equal(f.id, 0x0A0);
 	assert_int_equal(f.dlc, 8);
 	assert_memory_equal(f.data, cf.data, 8);
-	/* the stamp is the send time, not the read time 30 ms later (2 ms for clock sampling) */
-	assert_true(t + 2 * MS >= before);
-	assert_true(t <= after + 2 * MS);
-	assert_true(t + 25 * MS < read_at);
-	assert_int_equal(gd_cansock_stamped(s), 1);
-	assert_int_equal(gd_cansock_unstamped(s), 0);
+	int on = 1;
+	if (setsockopt(sv[1], SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof(on)) != 0) {
+		/* qemu-user (the aarch64 run) does not emulate SO_TIMESTAMPNS: the read-time fallback */
+		print_message("SO_TIMESTAMPNS unsupported here (%s): checking the read-time fallback\n",
+			      strerror(errno));
+		assert_true(t >= read_at);
+		assert_int_equal(gd_cansock_stamped(s), 0);
+		assert_int_equal(gd_cansock_unstamped(s), 1);
+	} else {
+		/* the stamp is the send time, not the read time 30 ms later (2 ms for clock sampling) */
+		assert_true(t + 2 * MS >= before);
+		assert_true(t <= after + 2 * MS);
+		assert_true(t + 25 * MS < read_at);
+		assert_int_equal(gd_cansock_stamped(s), 1);
+		assert_int_equal(gd_cansock_unstamped(s), 0);
+	}
 	assert_int_equal(gd_cansock_read(s, &f, 0, &t), 0); /* empty, non-blocking */
 	gd_cansock_close(s);
 	close(sv[1]);
