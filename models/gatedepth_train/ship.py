@@ -196,7 +196,12 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             key = f"{name}_{tag}_int8"
             vals = [res[key]["delta1"] for res in results.values() if key in res]
             return float(np.mean(vals)) if vals else float("nan")
-        keep3 = f"{name}_stage3_int8" in nets and d1("stage3") >= d1("stage2") - STAGE3_TOLERANCE_D1
+        def residual(tag: str, name: str = name) -> float:
+            return float(real.get(f"{name}_{tag}_int8", {}).get("rerender_rms_dn", float("inf")))
+        # Stage 3 exists for real frames: ship it only if it explains the real frame better (lower
+        # re-rendering residual) and costs at most STAGE3_TOLERANCE_D1 of simulated delta1.
+        keep3 = (f"{name}_stage3_int8" in nets and d1("stage3") >= d1("stage2") - STAGE3_TOLERANCE_D1
+                 and residual("stage3") < residual("stage2"))
         tag = "stage3" if keep3 else "stage2"
         src = nets[f"{name}_{tag}_int8"]
         dst = Path(opts.out) / f"gated2depth_{name}_int8.onnx"
@@ -219,8 +224,8 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             "architecture": {"arch": v["arch"], "width": v["width"],
                              "description": ARCH_TEXT[v["arch"]] + INPUT_TEXT},
             "stages": "1,2,3" if tag == "stage3" else "1,2",
-            "shipped_stage_rule": "stage 3 unless it lowers simulated INT8 delta1 by more than "
-                                  f"{STAGE3_TOLERANCE_D1}",
+            "shipped_stage_rule": "stage 3 only if it lowers the real frame's re-rendering residual and "
+                                  f"costs at most {STAGE3_TOLERANCE_D1} of simulated INT8 delta1",
             "calibration_id": profiles.calibration_id,
             "gates": gates.to_dict(),
             "dark_levels": list(dark),
