@@ -52,10 +52,11 @@ def dequantize_qdq(model: onnx.ModelProto) -> onnx.ModelProto:
             scale = numpy_helper.to_array(inits[n.input[1]]).astype(np.float32)
             zp = numpy_helper.to_array(inits[n.input[2]]).astype(np.float32) if len(n.input) > 2 else 0.0
             axis = next((a.i for a in n.attribute if a.name == "axis"), 1)
-            shape = [1] * q.ndim
-            if np.ndim(scale) == 1 and q.ndim > 1:
-                shape[axis] = -1
-            w = (q - np.reshape(zp, shape)) * np.reshape(scale, shape)
+            shape = [1] * max(q.ndim, 1)
+            if np.size(scale) > 1:  # per-channel (weights along ``axis``, int32 biases along 0)
+                shape[axis if q.ndim > 1 else 0] = -1
+            zp_shape = shape if np.size(zp) > 1 else [1] * len(shape)
+            w = (q - np.reshape(zp, zp_shape)) * np.reshape(scale, shape)
             new_inits.append(numpy_helper.from_array(w.astype(np.float32), n.output[0]))
         elif n.op_type == "DequantizeLinear" and producer.get(n.input[0]) is not None \
                 and producer[n.input[0]].op_type == "QuantizeLinear":
@@ -103,8 +104,9 @@ def conv_macs(model: onnx.ModelProto, h: int = H, w: int = W) -> int:
     return int(total)
 
 
-def session(model: bytes | str, profile: bool = False) -> ort.InferenceSession:
+def session(model: bytes | str, profile: bool = False, threads: int = 0) -> ort.InferenceSession:
     opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.enable_profiling = profile
     return ort.InferenceSession(model, sess_options=opts, providers=["CPUExecutionProvider"])
@@ -181,11 +183,15 @@ def bench_model(path: Path, frames: list[np.ndarray], repeats: int) -> dict:
     name = s8.get_inputs()[0].name
     ms8 = time_ms(lambda x: s8.run(None, {name: x}), frames, repeats)
     ms32 = time_ms(lambda x: s32.run(None, {name: x}), frames, repeats)
+    # One thread as well: on a busy 2-core box the spinning 2-thread pool can be the slower one.
+    s8_1 = session(int8_bytes, threads=1)
+    ms8_1 = time_ms(lambda x: s8_1.run(None, {name: x}), frames, repeats)
     arch = card.raw["architecture"]
     eager = torch_eager_ms(arch["arch"], int(arch["width"]), frames, max(2, repeats // 3))
     macs = conv_macs(fp32_model)
     conv_ms = conv_time_ms(int8_bytes, frames[0])
-    out = {"model": path.name, "ms_onnxruntime_int8": ms8, "ms_onnxruntime_fp32": ms32,
+    out = {"model": path.name, "ms_onnxruntime_int8": ms8, "ms_onnxruntime_int8_1thread": ms8_1,
+           "ms_onnxruntime_fp32": ms32,
            "ms_torch_eager_fp32": eager, "fps_int8": 1e3 / ms8, "int8_speedup_vs_ort_fp32": ms32 / ms8,
            "conv_gmacs_per_frame": macs / 1e9, "int8_conv_ms": conv_ms,
            "int8_conv_tops": 2.0 * macs / (conv_ms * 1e-3) / 1e12 if np.isfinite(conv_ms) else float("nan"),
@@ -237,6 +243,8 @@ def summary_text(r: dict) -> str:
         lines.append(f"{key:9s} torch eager FP32 {eager_s} | ORT FP32 {m['ms_onnxruntime_fp32']:.0f} | "
                      f"ORT INT8 {m['ms_onnxruntime_int8']:.0f} ({m['fps_int8']:.1f} fps) | INT8 vs FP32 "
                      f"{m['int8_speedup_vs_ort_fp32']:.2f}x" + vs_eager)
+        lines.append(f"{'':9s} ORT INT8 on 1 thread {m['ms_onnxruntime_int8_1thread']:.0f} ms "
+                     f"({1e3 / m['ms_onnxruntime_int8_1thread']:.1f} fps)")
         lines.append(f"{'':9s} convs {m['conv_gmacs_per_frame']:.1f} GMAC, {m['int8_conv_ms']:.0f} ms -> "
                      f"{m['int8_conv_tops']:.2f} int8 TOPS")
     lines.append(f"MatMulInteger {MATMUL_MKN}: {r['matmulinteger_tops']:.2f} int8 TOPS")
