@@ -170,8 +170,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             if (run / "generator.pt").exists():
                 for prec, path in build(work, data, name, tag, run, dark).items():
                     nets[f"{name}_{tag}_{prec}"] = path
-    # FP32 of the stage-2 paper model is skipped: on ~0.3 of a core each full-width FP32 frame costs ~10 s.
-    eval_nets = {k: v for k, v in nets.items() if k != "paper_stage2_fp32"}
+    eval_nets = dict(nets)
     results, example = evaluate(data, eval_nets, dark, max_frames=getattr(opts, "eval_frames", 8))
     real = real_frame({k: v for k, v in nets.items() if k.endswith("_int8")}, dark, opts.real, opts.docs)
     (work / "eval.json").write_text(json.dumps({"sim": results, "real": real}, indent=1))
