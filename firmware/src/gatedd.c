@@ -77,7 +77,6 @@ struct daemon {
 	int waiting;
 	uint64_t expose_ns;
 	struct gd_exposure cur;
-	uint64_t programmed_for; /* frame set that last (re)programmed the camera, 0 = none */
 	/* the gates the camera was last programmed with (valid if cam_programmed): a set is exposed
 	 * only after its own plan went down the control line, whatever the sequencer flagged */
 	int cam_programmed;
@@ -285,7 +284,7 @@ static void sensor_tick(struct daemon *d)
 		d->set_error = 0;
 		/*
 		 * Program whenever the camera does not hold exactly this set's gates (a plan the
-		 * sequencer applied without flagging plan_changed, a failed PROGRAM) — before the
+		 * sequencer applied without flagging plan_changed, a failed PROGRAM): before the
 		 * set's first EXPOSE, on the same control line, so the camera sees them in order.
 		 */
 		if (d->cam && (ex.plan_changed || !d->cam_programmed ||
@@ -298,7 +297,6 @@ static void sensor_tick(struct daemon *d)
 				d->cam_gates = ex.plan->gates;
 				d->cam_programmed = 1;
 			}
-			d->programmed_for = ex.frame_set;
 		}
 	}
 	laser = gd_interlock_laser(d->il, ex.want_laser, now);
