@@ -48,7 +48,7 @@ lint: setup ## ruff on all Python
 test-python: setup ## Python unit tests (runtime, models)
 	$(PY) -m pytest -q tests/unit
 
-test: setup lint test-python test-firmware test-hil test-flash ## everything CI runs: lint, unit, firmware (sanitizers, qemu-user, fuzz), HIL rig
+test: setup lint test-python test-models test-firmware test-hil test-flash ## everything CI runs: lint, unit, torch training/export, firmware (sanitizers, qemu-user, fuzz), HIL rig, A/B flash
 
 demo: setup firmware ## the main job on the embedded default: simulated drive -> depth pictures + metrics table
 	$(PY) -m gatedepth demo --out $(ROOT)/out/demo

@@ -2,13 +2,16 @@
 
 ``get_decoder("lsq")`` is per-pixel least squares over the profiles of the frame's gate settings;
 ``get_decoder("model", model_path=...)`` is the INT8 Gated2Depth generator
-(:class:`gatedepth.model_runtime.ModelDecoder`, imported only when asked for).
+(:class:`gatedepth.model_runtime.ModelDecoder`, imported only when asked for);
+:class:`DecoderChooser` puts the model where its gate binding holds and least squares elsewhere.
 """
 
 from __future__ import annotations
 
 import importlib
+import warnings
 from collections.abc import Callable
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -87,3 +90,40 @@ def get_decoder(name: str, **kw: object) -> Decoder:
     if name not in DECODERS:
         raise DecoderUnavailable(f"unknown decoder {name!r} (known: {', '.join(sorted(DECODERS))})")
     return DECODERS[name](**kw)
+
+
+class DecoderChooser:
+    """The model for the gates it is bound to, least squares (with a warning, once per configuration
+    id) for any other: a model never decodes frames taken with gate settings it was not trained for."""
+
+    def __init__(self, model: Decoder | None, why_no_model: str = "no model given",
+                 lsq: Decoder | None = None) -> None:
+        self.model = model
+        self.why_no_model = why_no_model
+        self.lsq = lsq if lsq is not None else LsqDecoder()
+        self.warned: set[int] = set()
+
+    @classmethod
+    def for_model_file(cls, model_path: Path | None, threads: int = 1) -> DecoderChooser:
+        """For a running system: a missing or corrupt model means least squares, with the reason."""
+        if model_path is None:
+            return cls(None, "no model file given")
+        try:
+            return cls(get_decoder("model", model_path=model_path, threads=threads))
+        except Exception as exc:  # missing file, integrity, onnxruntime: all mean "no model"
+            return cls(None, str(exc))
+
+    def choose(self, gates: GateConfig) -> tuple[str, Decoder]:
+        m = self.model
+        if m is not None and m.matches(gates):  # type: ignore[attr-defined]
+            return "model", m
+        if gates.config_id not in self.warned:
+            self.warned.add(gates.config_id)
+            why = self.why_no_model if m is None else "the model is bound to other gates"
+            warnings.warn(f"config id {gates.config_id}: no INT8 model for gates {gates.as_ring_fields()} "
+                          f"({why}); falling back to least squares", stacklevel=2)
+        return "lsq", self.lsq
+
+    def decode(self, slices: np.ndarray, ambient: np.ndarray | None,
+               gates: GateConfig) -> tuple[np.ndarray, np.ndarray]:
+        return self.choose(gates)[1].decode(slices, ambient, gates)

@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from gatedepth.cli import CommandError
 from gatedepth.dataset import Dataset, DatasetError, select_ids
-from gatedepth.decoders import DECODERS, DecoderUnavailable, get_decoder
+from gatedepth.decoders import DECODERS, DecoderChooser, DecoderUnavailable, get_decoder
 from gatedepth.gates import GateConfig, default_gates
 from gatedepth.visualize import colorize_depth, write_png
 
@@ -80,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
         decoder = get_decoder(args.method, **kw)
     except (DecoderUnavailable, OSError, ValueError, RuntimeError) as exc:  # e.g. model file missing
         raise CommandError(f"--method {args.method}: {exc}") from exc
+    if args.method == "model":  # frames with other gate settings: least squares, with a warning
+        decoder = DecoderChooser(decoder)
     ids = list(dict.fromkeys(i for _, g in groups for i in g))
     args.out.mkdir(parents=True, exist_ok=True)
     t_decode = 0.0
@@ -92,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         try:
             depth, valid = decoder.decode(slices, ambient, gates)
-        except RuntimeError as exc:  # e.g. a model trained for other gate settings
+        except RuntimeError as exc:  # e.g. onnxruntime failing on this input
             raise CommandError(f"{sample_id}: {exc}") from exc
         t_decode += time.perf_counter() - t0
         depth = np.where(valid, depth, 0.0).astype(np.float32)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gatedepth.decoders import Decoder, LsqDecoder
+from gatedepth.decoders import DecoderChooser
 from gatedepth.gates import GateConfig
 from gatedepth.ring import RingError, RingReader
 
@@ -36,34 +36,6 @@ def shipped_model() -> Path | None:
     from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL
 
     return next((p for p in (PAPER_MODEL, REALTIME_MODEL) if p.exists()), None)
-
-
-class DecoderChooser:
-    """Model for the gates it is bound to, least squares (with a warning) for any other."""
-
-    def __init__(self, model_path: Path | None, threads: int = 1) -> None:
-        self.lsq = LsqDecoder()
-        self.model: Decoder | None = None
-        self.model_error = "no model file given" if model_path is None else ""
-        self.warned: set[int] = set()
-        if model_path is not None:
-            try:
-                from gatedepth.model_runtime import ModelDecoder
-
-                self.model = ModelDecoder(model_path, threads=threads)
-            except Exception as exc:  # missing file, integrity, onnxruntime: all mean "no model"
-                self.model_error = str(exc)
-
-    def choose(self, gates: GateConfig) -> tuple[str, Decoder]:
-        m = self.model
-        if m is not None and m.matches(gates):  # type: ignore[attr-defined]
-            return "model", m
-        if gates.config_id not in self.warned:
-            self.warned.add(gates.config_id)
-            why = self.model_error or "the model is bound to other gates"
-            warnings.warn(f"config id {gates.config_id}: no INT8 model for gates {gates.as_ring_fields()} "
-                          f"({why}); falling back to least squares", stacklevel=2)
-        return "lsq", self.lsq
 
 
 def digest(images: np.ndarray) -> list[str]:
@@ -90,7 +62,7 @@ def run(ring: Path, out: Path, model_path: Path | None, save_every: int, duratio
     if reader is None:
         print(f"depth runtime: no frame ring at {ring}", file=sys.stderr)
         return 1
-    chooser = DecoderChooser(model_path, threads)
+    chooser = DecoderChooser.for_model_file(model_path, threads)
     last, session, torn, done = 0, None, 0, 0
     log = (out / "results.jsonl").open("a", buffering=1)
     log.write(json.dumps({"event": "start", "pid": os.getpid(), "host_ns": time.monotonic_ns(),
