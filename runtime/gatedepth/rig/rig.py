@@ -65,6 +65,15 @@ def build_gpio_watch(cache: Path = CACHE_DIR) -> Path:
     return out
 
 
+def no_nagle(bus: can.BusABC) -> None:
+    """TCP_NODELAY on an slcan bus's socket:// line (pyserial leaves Nagle on): else a frame
+    written while the previous one is unacknowledged waits for QEMU's delayed ACK (40 ms), which
+    a USB-serial adapter never does; the vehicle's SYNCs then arrived a steady ~42 ms late."""
+    sock = getattr(getattr(bus, "serialPortOrig", None), "_socket", None)
+    if isinstance(sock, socket.socket):
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+
 class LineChannel:
     """Line-oriented client of one of QEMU's virtio-serial UNIX sockets, lines time-stamped."""
 
@@ -275,8 +284,9 @@ class Rig:
             if line == 1:  # the tool's line: opened by the tool itself
                 self._buses.append(None)  # type: ignore[arg-type]
                 continue
-            self._buses.append(can.Bus(interface="slcan", channel=self.can_channel(line),
-                                       sleep_after_open=0.05))
+            bus = can.Bus(interface="slcan", channel=self.can_channel(line), sleep_after_open=0.05)
+            no_nagle(bus)
+            self._buses.append(bus)
         self.vm.wait_for("RIG-READY", timeout)
         self.agent = Agent(self.vm.port_socket("gd.agent"))
         self.agent.run("true")
