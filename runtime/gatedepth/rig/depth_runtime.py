@@ -66,7 +66,8 @@ def run(ring: Path, out: Path, model_path: Path | None, save_every: int, duratio
     last, session, torn, done = 0, None, 0, 0
     log = (out / "results.jsonl").open("a", buffering=1)
     log.write(json.dumps({"event": "start", "pid": os.getpid(), "host_ns": time.monotonic_ns(),
-                          "model": chooser.model is not None, "model_error": chooser.model_error}) + "\n")
+                          "model": chooser.model is not None,
+                          "model_error": chooser.why_no_model if chooser.model is None else ""}) + "\n")
     while time.monotonic() < deadline and (max_results <= 0 or done < max_results):
         fs = reader.wait(timeout_s=0.5, poll_s=0.004)  # the newest frame set not yet returned
         if fs is None:
