@@ -33,15 +33,20 @@ mount -t devtmpfs dev /dev
 mkdir -p /dev/shm /dev/pts && mount -t tmpfs shm /dev/shm && mount -t devpts pts /dev/pts
 for m in $(cat /etc/rig-modules); do insmod /lib/modules/$m || echo "HIL-WARN insmod $m failed"; done
 mount -t configfs configfs /sys/kernel/config
-RUN=/bin/false; WORK=
+RUN=/bin/false; WORK=; REPO=
 for arg in $(cat /proc/cmdline); do
-  case "$arg" in hil.run=*) RUN="${arg#hil.run=}";; hil.work=*) WORK="${arg#hil.work=}";; esac
+  case "$arg" in hil.run=*) RUN="${arg#hil.run=}";; hil.work=*) WORK="${arg#hil.work=}";;
+    hil.repo=*) REPO="${arg#hil.repo=}";; esac
 done
 mkdir -p /host
 OPTS=trans=virtio,version=9p2000.L,msize=262144,cache=loose
 mount -t 9p -o $OPTS,ro hostroot /host || echo "HIL-WARN no hostroot share"
 for d in proc sys dev; do mount -o rbind /$d /host/$d; done
+# The guest gets its own /tmp and /run; a checkout that lives under them (CI clones anywhere)
+# stays visible: bind it aside first, then back at the same path over the fresh tmpfs.
+if [ -n "$REPO" ]; then mkdir -p /repo && mount -o bind /host$REPO /repo; fi
 mount -t tmpfs tmp /host/tmp; mount -t tmpfs run /host/run
+if [ -n "$REPO" ] && [ ! -d /host$REPO ]; then mkdir -p /host$REPO && mount -o bind /repo /host$REPO; fi
 if [ -n "$WORK" ]; then
   mkdir -p /host$WORK; mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 hostwork /host$WORK
 fi

@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gatedepth import REPO_ROOT
 from gatedepth.rig.initramfs import prepare
 from gatedepth.rig.kernel import Kernel
 
@@ -108,7 +109,8 @@ class RigVm:
             QEMU[c.arch], "-M", "pc", "-accel", accel, "-cpu", "host" if accel == "kvm" else "qemu64",
             "-smp", str(c.smp), "-m", str(c.mem_mb), "-nodefaults", "-display", "none", "-no-reboot",
             "-nic", "none", "-kernel", str(self.kernel.image), "-initrd", str(self.initramfs),
-            "-append", f"console=ttyS0 quiet loglevel=3 panic=-1 hil.run={c.run} hil.work={c.work}",
+            "-append", (f"console=ttyS0 quiet loglevel=3 panic=-1 hil.run={c.run} hil.work={c.work}"
+                        f" hil.repo={REPO_ROOT}"),
             "-serial", "stdio",
             "-device", "isa-debug-exit,iobase=0xf4,iosize=0x04",
             "-virtfs", "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap",
