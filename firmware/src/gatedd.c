@@ -50,11 +50,12 @@
  */
 #define FRESH_WINDOW 1u
 /*
- * CanTSyn minimum-delay filter (timesync.h): the least-delayed SYNC of the last second gives
- * the time base, so one SYNC held up by the bus, the serial adapter or the scheduler does not
- * pull every frame set's vehicle time late; a step back over 250 ms is the master's own.
+ * CanTSyn minimum-delay filter (timesync.h): the least-delayed SYNC of the last 4 s gives the
+ * time base, so SYNCs held up by the bus, the serial adapter or the scheduler do not pull the
+ * frame sets' vehicle time late (measured in the HIL rig on a loaded host: single SYNCs up to
+ * 0.3 s late); a step back over 250 ms, twice in a row, is the master's own.
  */
-#define SYNC_FILTER_WINDOW_NS 1000000000ull
+#define SYNC_FILTER_WINDOW_NS 4000000000ull
 #define SYNC_FILTER_STEP_NS 250000000ull
 
 static const uint32_t secured_ids[] = {GD_CAN_ID_GATE_TIMING, GD_CAN_ID_GATE_PULSE, GD_CAN_ID_CONFIG_COMMIT,

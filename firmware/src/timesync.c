@@ -29,6 +29,8 @@ struct gd_timesync {
 	/* accepted pairs (global, mono at FUP) for the minimum-delay filter, newest at hist[head - 1] */
 	struct { uint64_t global, mono; } hist[GD_TSYN_FILTER_PAIRS];
 	unsigned n_hist, head;
+	unsigned step_backs;           /* 1: the last pair was far below the filtered estimate */
+	uint64_t step_global, step_mono; /* that pair */
 
 	uint64_t counts[GD_TSYN_RESULT_COUNT];
 };
@@ -123,9 +125,27 @@ static enum gd_tsyn_result handle_fup(struct gd_timesync *ts, const struct gated
 	uint64_t sec = (uint64_t)ts->pend_sec + ((uint64_t)m->fup_overflow_sec << 32);
 	uint64_t global = sec * NSEC_PER_SEC + m->fup_time_nsec + (mono - ts->pend_mono);
 	uint64_t predicted;
+	/*
+	 * A pair far below the filtered estimate is a SYNC held up (host load, a stalled adapter) or
+	 * the master's time set back; only the latter persists: the second such pair in a row drops
+	 * the older pairs (a single late one is outvoted by the max, as any late pair).
+	 */
 	if (ts->synced_once && gd_timesync_vehicle_time(ts, mono, &predicted) == 0 &&
-	    (int64_t)(predicted - global) > (int64_t)ts->p.filter_step_ns)
-		ts->n_hist = 0; /* the master's time stepped back: older pairs no longer apply */
+	    (int64_t)(predicted - global) > (int64_t)ts->p.filter_step_ns) {
+		/* the two must agree with each other too (a late SYNC does not confirm a step) */
+		uint64_t prev = ts->step_global + (mono - ts->step_mono);
+		int64_t d = (int64_t)(prev - global);
+		if (ts->step_backs && d <= (int64_t)ts->p.filter_step_ns && -d <= (int64_t)ts->p.filter_step_ns) {
+			ts->n_hist = 0;
+			ts->step_backs = 0;
+		} else {
+			ts->step_backs = 1;
+			ts->step_global = global;
+			ts->step_mono = mono;
+		}
+	} else {
+		ts->step_backs = 0;
+	}
 	ts->base_global = global;
 	ts->base_mono = mono;
 	ts->hist[ts->head].global = global;

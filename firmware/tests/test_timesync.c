@@ -165,13 +165,20 @@ static void test_min_delay_filter(void **state)
 	t = 11 * S + 450 * MS;
 	assert_int_equal(gd_timesync_vehicle_time(filt, t, &vt), 0);
 	assert_int_equal(vt, off + t - 9 * MS);
-	/* the master's time set back 10 s: taken at once, not masked by the older pairs */
-	delayed_pair(filt, 14, off - 10 * S, 11 * S + 500 * MS, 20 * MS);
-	t = 11 * S + 600 * MS;
+	/* one SYNC held up 300 ms (a load spike): outvoted by the 20 ms pairs (the 9 ms one has left
+	 * the window now), not taken for a master step back */
+	delayed_pair(filt, 14, off, 11 * S + 400 * MS, 300 * MS);
+	t = 11 * S + 750 * MS;
 	assert_int_equal(gd_timesync_vehicle_time(filt, t, &vt), 0);
-	assert_int_equal(vt, off - 10 * S + t - 20 * MS);
+	assert_int_equal(vt, off + t - 20 * MS);
+	/* the master's time set back 10 s: two pairs in a row say so, the second is taken */
+	delayed_pair(filt, 15, off - 10 * S, 11 * S + 800 * MS, 20 * MS);
+	delayed_pair(filt, 0, off - 10 * S, 11 * S + 900 * MS, 25 * MS);
+	t = 12 * S;
+	assert_int_equal(gd_timesync_vehicle_time(filt, t, &vt), 0);
+	assert_int_equal(vt, off - 10 * S + t - 25 * MS); /* the history restarts at the second */
 	/* and forward: the newest pair is the larger estimate, taken as it is */
-	delayed_pair(filt, 15, off + 5 * S, 11 * S + 700 * MS, 3 * MS);
+	delayed_pair(filt, 1, off + 5 * S, 12 * S + 100 * MS, 3 * MS);
 	assert_int_equal(gd_timesync_vehicle_time(filt, 12 * S, &vt), 0);
 	assert_int_equal(vt, off + 5 * S + 12 * S - 3 * MS);
 	gd_timesync_free(plain);

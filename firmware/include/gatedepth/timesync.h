@@ -21,9 +21,10 @@
  * vehicle(t) is the largest of the estimates of the accepted pairs whose FUP
  * came within filter_window_ns before the last one (up to GD_TSYN_FILTER_PAIRS):
  * the least-delayed pair wins (the NTP clock-filter idea). The price is the
- * local/master rate difference over the window (100 ppm x 1 s = 0.1 ms). A pair
- * that puts the time more than filter_step_ns before the filtered estimate is
- * a master time step back: the history is dropped and that pair is taken.
+ * local/master rate difference over the window (100 ppm x 4 s = 0.4 ms). Two
+ * pairs in a row, agreeing with each other, that put the time more than filter_step_ns before the filtered
+ * estimate are a master time step back: the history is dropped and the second
+ * is taken (one such pair alone is a SYNC held up, outvoted like any late one).
  */
 #ifndef GATEDEPTH_TIMESYNC_H
 #define GATEDEPTH_TIMESYNC_H
@@ -44,7 +45,7 @@ struct gd_timesync_params {
 	uint64_t filter_step_ns;      /* a step back larger than this resets the filter */
 };
 
-#define GD_TSYN_FILTER_PAIRS 32
+#define GD_TSYN_FILTER_PAIRS 64
 
 /* Fill params with defaults: domain 0, jump 1, FUP timeout 100 ms, lost 3 s, no filter (step 250 ms). */
 void gd_timesync_params_default(struct gd_timesync_params *p);
