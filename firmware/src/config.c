@@ -1,12 +1,12 @@
 /* gatedd configuration: compiled-in defaults < hw/ecu/gatedd.conf < flags; errors name file, line and key. */
 #define _GNU_SOURCE
 #include "gatedepth/config.h"
+#include "gatedepth/log.h"
 
 #include <ctype.h>
 #include <errno.h>
 #include <inttypes.h>
 #include <math.h>
-#include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -70,18 +70,6 @@ static const struct key keys[] = {
 };
 #undef O
 
-static void errf(char *err, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-static void errf(char *err, size_t len, const char *fmt, ...)
-{
-	va_list ap;
-
-	if (!err || !len)
-		return;
-	va_start(ap, fmt);
-	vsnprintf(err, len, fmt, ap);
-	va_end(ap);
-}
-
 void gd_config_defaults(struct gd_daemon_config *c)
 {
 	memset(c, 0, sizeof(*c));
@@ -141,14 +129,14 @@ int gd_config_set(struct gd_daemon_config *c, const char *name, const char *valu
 	double d;
 
 	if (!k) {
-		errf(err, errlen, "%s: unknown key (gatedd --help lists them)", name);
+		gd_errf(err, errlen, "%s: unknown key (gatedd --help lists them)", name);
 		return -1;
 	}
 	field = (char *)c + k->off;
 	switch (k->kind) {
 	case K_STR:
 		if (!*value || strlen(value) >= GD_CONFIG_STR) {
-			errf(err, errlen, "%s: empty or longer than %d characters", name, GD_CONFIG_STR - 1);
+			gd_errf(err, errlen, "%s: empty or longer than %d characters", name, GD_CONFIG_STR - 1);
 			return -1;
 		}
 		snprintf(field, GD_CONFIG_STR, "%s", value);
@@ -159,7 +147,7 @@ int gd_config_set(struct gd_daemon_config *c, const char *name, const char *valu
 		else if (!strcmp(value, "0") || !strcmp(value, "false") || !strcmp(value, "no") || !strcmp(value, "off"))
 			*(int *)(void *)field = 0;
 		else {
-			errf(err, errlen, "%s: '%s' is not a boolean (true/false)", name, value);
+			gd_errf(err, errlen, "%s: '%s' is not a boolean (true/false)", name, value);
 			return -1;
 		}
 		return 0;
@@ -174,7 +162,7 @@ int gd_config_set(struct gd_daemon_config *c, const char *name, const char *valu
 			errno = 0;
 			v[i] = strtoul(p, &end, 10);
 			if (end == p || errno || v[i] > 65535 || *p == '-') {
-				errf(err, errlen, "%s: need 4 integers 0..65535 'delay_ns gate_width_ns pulse_width_ns "
+				gd_errf(err, errlen, "%s: need 4 integers 0..65535 'delay_ns gate_width_ns pulse_width_ns "
 					     "pulse_count', got '%s'", name, value);
 				return -1;
 			}
@@ -183,7 +171,7 @@ int gd_config_set(struct gd_daemon_config *c, const char *name, const char *valu
 		while (isspace((unsigned char)*p))
 			p++;
 		if (*p) {
-			errf(err, errlen, "%s: trailing text '%s'", name, p);
+			gd_errf(err, errlen, "%s: trailing text '%s'", name, p);
 			return -1;
 		}
 		*g = (struct gd_slice_gate){(uint32_t)v[0], (uint32_t)v[1], (uint32_t)v[2], (uint32_t)v[3]};
@@ -193,15 +181,15 @@ int gd_config_set(struct gd_daemon_config *c, const char *name, const char *valu
 		break;
 	}
 	if (parse_number(value, &d) != 0) {
-		errf(err, errlen, "%s: '%s' is not a number", name, value);
+		gd_errf(err, errlen, "%s: '%s' is not a number", name, value);
 		return -1;
 	}
 	if (d < k->min || d > k->max) {
-		errf(err, errlen, "%s: %s outside %g..%g", name, value, k->min, k->max);
+		gd_errf(err, errlen, "%s: %s outside %g..%g", name, value, k->min, k->max);
 		return -1;
 	}
 	if ((k->kind == K_U16 || k->kind == K_U32 || k->kind == K_U64) && d != floor(d)) {
-		errf(err, errlen, "%s: '%s' must be an integer", name, value);
+		gd_errf(err, errlen, "%s: '%s' must be an integer", name, value);
 		return -1;
 	}
 	switch (k->kind) {
@@ -247,7 +235,7 @@ int gd_config_parse(struct gd_daemon_config *c, const char *text, const char *na
 	char *copy = strdup(text), *line;
 	int lineno = 0, rc = 0;
 	if (!copy) {
-		errf(err, errlen, "%s: out of memory", name);
+		gd_errf(err, errlen, "%s: out of memory", name);
 		return -1;
 	}
 	/* walk the lines by hand (strtok would skip empty lines and miscount) */
@@ -269,14 +257,14 @@ int gd_config_parse(struct gd_daemon_config *c, const char *text, const char *na
 			char *close = strchr(s, ']');
 
 			if (!close || close[1] != '\0' || close - s - 1 <= 0 || close - s - 1 >= (long)sizeof(section)) {
-				errf(err, errlen, "%s:%d: malformed section header '%s'", name, lineno, s);
+				gd_errf(err, errlen, "%s:%d: malformed section header '%s'", name, lineno, s);
 				rc = -1;
 			} else {
 				*close = '\0';
 				snprintf(section, sizeof(section), "%s", trim(s + 1));
 			}
 		} else if ((eq = strchr(s, '=')) == NULL) {
-			errf(err, errlen, "%s:%d: expected 'key = value', got '%s'", name, lineno, s);
+			gd_errf(err, errlen, "%s:%d: expected 'key = value', got '%s'", name, lineno, s);
 			rc = -1;
 		} else {
 			*eq = '\0';
@@ -287,7 +275,7 @@ int gd_config_parse(struct gd_daemon_config *c, const char *text, const char *na
 			else
 				snprintf(full, sizeof(full), "%s.%s", section, key);
 			if (gd_config_set(c, full, val, msg, sizeof(msg)) != 0) {
-				errf(err, errlen, "%s:%d: %s", name, lineno, msg);
+				gd_errf(err, errlen, "%s:%d: %s", name, lineno, msg);
 				rc = -1;
 			}
 		}
@@ -305,17 +293,17 @@ int gd_config_load(struct gd_daemon_config *c, const char *path, char *err, size
 	int rc;
 
 	if (!f) {
-		errf(err, errlen, "%s: %s", path, strerror(errno));
+		gd_errf(err, errlen, "%s: %s", path, strerror(errno));
 		return -1;
 	}
 	if (fseek(f, 0, SEEK_END) != 0 || (n = ftell(f)) < 0 || n > (1 << 20) || fseek(f, 0, SEEK_SET) != 0) {
-		errf(err, errlen, "%s: not a readable regular file under 1 MiB", path);
+		gd_errf(err, errlen, "%s: not a readable regular file under 1 MiB", path);
 		fclose(f);
 		return -1;
 	}
 	text = calloc(1, (size_t)n + 1);
 	if (!text || fread(text, 1, (size_t)n, f) != (size_t)n) {
-		errf(err, errlen, "%s: read failed", path);
+		gd_errf(err, errlen, "%s: read failed", path);
 		free(text);
 		fclose(f);
 		return -1;
@@ -335,15 +323,15 @@ int gd_config_validate(const struct gd_daemon_config *c, char *err, size_t errle
 	if (gd_timing_limits_check(&c->timing, err, errlen) || gd_safety_limits_check(&c->safety, err, errlen))
 		return -1;
 	if (gd_timing_plan_build(&c->timing, &c->safety, &c->gates, &plan, &detail, why, sizeof(why)) != GD_ACK_OK) {
-		errf(err, errlen, "gates: the default configuration is invalid: %s", why);
+		gd_errf(err, errlen, "gates: the default configuration is invalid: %s", why);
 		return -1;
 	}
 	if (c->interlock.watchdog_timeout_ns <= c->monitor_period_ns) {
-		errf(err, errlen, "interlock.watchdog_timeout_ms must exceed interlock.monitor_period_us");
+		gd_errf(err, errlen, "interlock.watchdog_timeout_ms must exceed interlock.monitor_period_us");
 		return -1;
 	}
 	if ((double)c->interlock.camera_timeout_ns < 1e9 / c->timing.sensor_rate_hz) {
-		errf(err, errlen, "interlock.camera_timeout_ms must be at least one exposure period (%.3f ms)",
+		gd_errf(err, errlen, "interlock.camera_timeout_ms must be at least one exposure period (%.3f ms)",
 		     1e3 / c->timing.sensor_rate_hz);
 		return -1;
 	}

@@ -1,12 +1,12 @@
 /* Durable SecOC freshness bounds: load at start, reserve ahead, write temp + fsync + rename + fsync dir. */
 #define _GNU_SOURCE
 #include "gatedepth/freshness_store.h"
+#include "gatedepth/log.h"
 
 #include <errno.h>
 #include <fcntl.h>
 #include <inttypes.h>
 #include <libgen.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -34,18 +34,6 @@ struct gd_fresh_store {
 	unsigned n;
 	struct entry e[GD_SECOC_MAX_IDS];
 };
-
-static void errf(char *err, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-static void errf(char *err, size_t len, const char *fmt, ...)
-{
-	va_list ap;
-
-	if (!err || !len)
-		return;
-	va_start(ap, fmt);
-	vsnprintf(err, len, fmt, ap);
-	va_end(ap);
-}
 
 static uint32_t crc32_ieee(const uint8_t *p, size_t n)
 {
@@ -86,16 +74,16 @@ static struct entry *find(struct gd_fresh_store *st, uint16_t data_id)
 static int parse(struct gd_fresh_store *st, const uint8_t *b, size_t len, char *err, size_t errlen)
 {
 	if (len < HEAD_LEN + 4u || memcmp(b, MAGIC, MAGIC_LEN) != 0) {
-		errf(err, errlen, "%s: not a gatedd freshness file (%zu bytes, bad header)", st->path, len);
+		gd_errf(err, errlen, "%s: not a gatedd freshness file (%zu bytes, bad header)", st->path, len);
 		return -1;
 	}
 	uint32_t count = (uint32_t)get_le(b + MAGIC_LEN, 4);
 	if (count > GD_SECOC_MAX_IDS || len != HEAD_LEN + count * REC_LEN + 4u) {
-		errf(err, errlen, "%s: %u entries do not match the size of %zu bytes (truncated?)", st->path, count, len);
+		gd_errf(err, errlen, "%s: %u entries do not match the size of %zu bytes (truncated?)", st->path, count, len);
 		return -1;
 	}
 	if (crc32_ieee(b, len - 4u) != (uint32_t)get_le(b + len - 4u, 4)) {
-		errf(err, errlen, "%s: CRC mismatch (corrupt)", st->path);
+		gd_errf(err, errlen, "%s: CRC mismatch (corrupt)", st->path);
 		return -1;
 	}
 	for (uint32_t i = 0; i < count; i++) {
@@ -103,7 +91,7 @@ static int parse(struct gd_fresh_store *st, const uint8_t *b, size_t len, char *
 		uint16_t id = (uint16_t)get_le(r, 2);
 
 		if (find(st, id)) {
-			errf(err, errlen, "%s: DataId 0x%04x twice", st->path, id);
+			gd_errf(err, errlen, "%s: DataId 0x%04x twice", st->path, id);
 			return -1;
 		}
 		st->e[st->n++] = (struct entry){id, get_le(r + 2, 8), get_le(r + 2, 8)};
@@ -122,7 +110,7 @@ static int load(struct gd_fresh_store *st, char *err, size_t errlen)
 			st->first_boot = 1;
 			return 0;
 		}
-		errf(err, errlen, "%s: %s", st->path, strerror(errno));
+		gd_errf(err, errlen, "%s: %s", st->path, strerror(errno));
 		return -1;
 	}
 	while (len < sizeof(buf)) {
@@ -131,7 +119,7 @@ static int load(struct gd_fresh_store *st, char *err, size_t errlen)
 		if (r < 0 && errno == EINTR)
 			continue;
 		if (r < 0) {
-			errf(err, errlen, "%s: read: %s", st->path, strerror(errno));
+			gd_errf(err, errlen, "%s: read: %s", st->path, strerror(errno));
 			close(fd);
 			return -1;
 		}
@@ -176,7 +164,7 @@ static int store(struct gd_fresh_store *st, const uint64_t *bounds, unsigned n, 
 	put_le(buf + len, crc32_ieee(buf, len), 4);
 	len += 4;
 	if (snprintf(tmp, sizeof(tmp), "%s.tmp", st->path) >= (int)sizeof(tmp)) {
-		errf(err, errlen, "%s: path too long", st->path);
+		gd_errf(err, errlen, "%s: path too long", st->path);
 		return -1;
 	}
 	fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
@@ -214,7 +202,7 @@ fail_fd:
 	close(fd);
 	errno = e;
 fail:
-	errf(err, errlen, "%s: %s: %s", tmp, what, strerror(errno));
+	gd_errf(err, errlen, "%s: %s: %s", tmp, what, strerror(errno));
 	return -1;
 }
 
@@ -223,13 +211,13 @@ struct gd_fresh_store *gd_fresh_store_open(const char *path, uint64_t window, ch
 	struct gd_fresh_store *st;
 
 	if (!path || !*path || window < 1) {
-		errf(err, errlen, "freshness store: %s", window < 1 ? "window must be >= 1" : "no file given");
+		gd_errf(err, errlen, "freshness store: %s", window < 1 ? "window must be >= 1" : "no file given");
 		return NULL;
 	}
 	st = calloc(1, sizeof(*st));
 	if (!st || !(st->path = strdup(path))) {
 		free(st);
-		errf(err, errlen, "%s: out of memory", path);
+		gd_errf(err, errlen, "%s: out of memory", path);
 		return NULL;
 	}
 	st->window = window;
@@ -274,7 +262,7 @@ int gd_fresh_store_accept(struct gd_fresh_store *st, uint16_t data_id, uint64_t 
 		return 0;
 	}
 	if (!e && n == GD_SECOC_MAX_IDS) {
-		errf(err, errlen, "%s: more than %u DataIds", st->path, GD_SECOC_MAX_IDS);
+		gd_errf(err, errlen, "%s: more than %u DataIds", st->path, GD_SECOC_MAX_IDS);
 		return -1;
 	}
 	idx = e ? (unsigned)(e - st->e) : n++;

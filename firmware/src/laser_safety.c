@@ -1,8 +1,8 @@
 /* Eye-safety budget: config check (steady state) and the run-time sliding window. */
 #define _GNU_SOURCE
 #include "gatedepth/laser_safety.h"
+#include "gatedepth/log.h"
 
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 
@@ -22,18 +22,6 @@ struct gd_safety {
 	uint64_t refused;
 };
 
-static void say(char *why, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-static void say(char *why, size_t len, const char *fmt, ...)
-{
-	va_list ap;
-
-	if (!why || !len)
-		return;
-	va_start(ap, fmt);
-	vsnprintf(why, len, fmt, ap);
-	va_end(ap);
-}
-
 void gd_safety_figures_of(const struct gd_gate_config *cfg, double frame_set_rate_hz, double peak_power_w,
 			  struct gd_safety_figures *fig)
 {
@@ -51,19 +39,19 @@ void gd_safety_figures_of(const struct gd_gate_config *cfg, double frame_set_rat
 int gd_safety_limits_check(const struct gd_safety_limits *lim, char *why, size_t whylen)
 {
 	if (lim->max_pulses_per_exposure == 0 || lim->max_pulses_per_frame_set == 0) {
-		say(why, whylen, "safety: max pulses per exposure / per frame set must be > 0");
+		gd_errf(why, whylen, "safety: max pulses per exposure / per frame set must be > 0");
 		return -1;
 	}
 	if (!(lim->max_duty_cycle > 0 && lim->max_duty_cycle <= 1)) {
-		say(why, whylen, "safety: max_duty_cycle must be in (0, 1]");
+		gd_errf(why, whylen, "safety: max_duty_cycle must be in (0, 1]");
 		return -1;
 	}
 	if (!(lim->peak_power_w > 0) || !(lim->max_avg_power_w > 0)) {
-		say(why, whylen, "safety: peak_power_w and max_avg_power_w must be > 0");
+		gd_errf(why, whylen, "safety: peak_power_w and max_avg_power_w must be > 0");
 		return -1;
 	}
 	if (lim->window_ns < 1000000ull) {
-		say(why, whylen, "safety: window_ms must be >= 1");
+		gd_errf(why, whylen, "safety: window_ms must be >= 1");
 		return -1;
 	}
 	return 0;
@@ -76,22 +64,22 @@ int gd_safety_check_config(const struct gd_safety_limits *lim, const struct gd_g
 
 	for (unsigned i = 0; i < GD_GATED_SLICES; i++)
 		if (cfg->slice[i].pulse_count > lim->max_pulses_per_exposure) {
-			say(why, whylen, "slice %u: %u pulses > max_pulses_per_exposure %u", i, cfg->slice[i].pulse_count,
+			gd_errf(why, whylen, "slice %u: %u pulses > max_pulses_per_exposure %u", i, cfg->slice[i].pulse_count,
 			    lim->max_pulses_per_exposure);
 			return -1;
 		}
 	gd_safety_figures_of(cfg, frame_set_rate_hz, lim->peak_power_w, &fig);
 	if (fig.pulses_per_set > lim->max_pulses_per_frame_set) {
-		say(why, whylen, "%llu pulses per frame set > max_pulses_per_frame_set %u",
+		gd_errf(why, whylen, "%llu pulses per frame set > max_pulses_per_frame_set %u",
 		    (unsigned long long)fig.pulses_per_set, lim->max_pulses_per_frame_set);
 		return -1;
 	}
 	if (fig.duty_cycle > lim->max_duty_cycle) {
-		say(why, whylen, "duty cycle %.6f > max_duty_cycle %.6f", fig.duty_cycle, lim->max_duty_cycle);
+		gd_errf(why, whylen, "duty cycle %.6f > max_duty_cycle %.6f", fig.duty_cycle, lim->max_duty_cycle);
 		return -1;
 	}
 	if (fig.avg_power_w > lim->max_avg_power_w) {
-		say(why, whylen, "average optical power %.3f W > max_avg_power_w %.3f W", fig.avg_power_w,
+		gd_errf(why, whylen, "average optical power %.3f W > max_avg_power_w %.3f W", fig.avg_power_w,
 		    lim->max_avg_power_w);
 		return -1;
 	}

@@ -45,3 +45,14 @@ void gd_log(int level, const char *fmt, ...)
 	gd_vlog(level, fmt, ap);
 	va_end(ap);
 }
+
+void gd_errf(char *buf, size_t len, const char *fmt, ...)
+{
+	va_list ap;
+
+	if (!buf || !len)
+		return;
+	va_start(ap, fmt);
+	vsnprintf(buf, len, fmt, ap);
+	va_end(ap);
+}

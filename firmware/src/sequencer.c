@@ -2,7 +2,6 @@
 #define _GNU_SOURCE
 #include "gatedepth/sequencer.h"
 
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -37,18 +36,6 @@ const char *gd_state_name(enum gd_status_state st)
 	return (unsigned)st < 5 ? state_names[st] : "?";
 }
 
-static void say(char *why, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-static void say(char *why, size_t len, const char *fmt, ...)
-{
-	va_list ap;
-
-	if (!why || !len)
-		return;
-	va_start(ap, fmt);
-	vsnprintf(why, len, fmt, ap);
-	va_end(ap);
-}
-
 uint32_t gd_ns_to_ticks(uint64_t clock_hz, uint32_t ns)
 {
 	return (uint32_t)(((uint64_t)ns * clock_hz + 500000000ull) / 1000000000ull);
@@ -62,16 +49,16 @@ uint32_t gd_ticks_to_ns(uint64_t clock_hz, uint32_t ticks)
 int gd_timing_limits_check(const struct gd_timing_limits *tl, char *why, size_t whylen)
 {
 	if (tl->clock_hz < 1000000ull || tl->clock_hz > 10000000000ull) {
-		say(why, whylen, "timing: clock_hz must be in 1e6..1e10");
+		gd_errf(why, whylen, "timing: clock_hz must be in 1e6..1e10");
 		return -1;
 	}
 	if (!(tl->sensor_rate_hz >= 4 && tl->sensor_rate_hz <= 1000)) {
-		say(why, whylen, "timing: sensor_rate_hz must be in 4..1000");
+		gd_errf(why, whylen, "timing: sensor_rate_hz must be in 4..1000");
 		return -1;
 	}
 	if (tl->pulse_period_ns == 0 || tl->min_gate_width_ns > tl->max_gate_width_ns ||
 	    tl->min_pulse_width_ns > tl->max_pulse_width_ns || tl->max_pulse_count == 0) {
-		say(why, whylen, "timing: pulse_period_ns > 0, min <= max widths and max_pulse_count > 0 required");
+		gd_errf(why, whylen, "timing: pulse_period_ns > 0, min <= max widths and max_pulse_count > 0 required");
 		return -1;
 	}
 	return 0;
@@ -102,35 +89,35 @@ enum gd_ack_result gd_timing_plan_build(const struct gd_timing_limits *tl, const
 		struct gd_slice_ticks *t = &p.slice[i];
 
 		if (g->delay_ns > tl->max_delay_ns) {
-			say(why, whylen, "slice %u: delay %u ns > max %u ns", i, g->delay_ns, tl->max_delay_ns);
+			gd_errf(why, whylen, "slice %u: delay %u ns > max %u ns", i, g->delay_ns, tl->max_delay_ns);
 			return out_of_range(detail, i, GD_ACK_FIELD_DELAY);
 		}
 		if (g->gate_width_ns < tl->min_gate_width_ns || g->gate_width_ns > tl->max_gate_width_ns) {
-			say(why, whylen, "slice %u: gate width %u ns outside %u..%u ns", i, g->gate_width_ns,
+			gd_errf(why, whylen, "slice %u: gate width %u ns outside %u..%u ns", i, g->gate_width_ns,
 			    tl->min_gate_width_ns, tl->max_gate_width_ns);
 			return out_of_range(detail, i, GD_ACK_FIELD_GATE_WIDTH);
 		}
 		if (g->pulse_width_ns < tl->min_pulse_width_ns || g->pulse_width_ns > tl->max_pulse_width_ns) {
-			say(why, whylen, "slice %u: pulse width %u ns outside %u..%u ns", i, g->pulse_width_ns,
+			gd_errf(why, whylen, "slice %u: pulse width %u ns outside %u..%u ns", i, g->pulse_width_ns,
 			    tl->min_pulse_width_ns, tl->max_pulse_width_ns);
 			return out_of_range(detail, i, GD_ACK_FIELD_PULSE_WIDTH);
 		}
 		if (g->pulse_count < 1 || g->pulse_count > tl->max_pulse_count) {
-			say(why, whylen, "slice %u: pulse count %u outside 1..%u", i, g->pulse_count, tl->max_pulse_count);
+			gd_errf(why, whylen, "slice %u: pulse count %u outside 1..%u", i, g->pulse_count, tl->max_pulse_count);
 			return out_of_range(detail, i, GD_ACK_FIELD_PULSE_COUNT);
 		}
 		if (i > 0 && g->delay_ns <= cfg->slice[i - 1].delay_ns) {
-			say(why, whylen, "slice %u: delay %u ns must exceed slice %u's %u ns", i, g->delay_ns, i - 1,
+			gd_errf(why, whylen, "slice %u: delay %u ns must exceed slice %u's %u ns", i, g->delay_ns, i - 1,
 			    cfg->slice[i - 1].delay_ns);
 			return out_of_range(detail, i, GD_ACK_FIELD_ORDERING);
 		}
 		if ((uint64_t)g->delay_ns + g->gate_width_ns >= tl->pulse_period_ns) {
-			say(why, whylen, "slice %u: gate closes at %u ns, not before the next pulse at %u ns", i,
+			gd_errf(why, whylen, "slice %u: gate closes at %u ns, not before the next pulse at %u ns", i,
 			    g->delay_ns + g->gate_width_ns, tl->pulse_period_ns);
 			return out_of_range(detail, i, GD_ACK_FIELD_ORDERING);
 		}
 		if ((double)g->pulse_count * tl->pulse_period_ns + tl->readout_ns > exposure_ns) {
-			say(why, whylen, "slice %u: %u pulses x %u ns + readout %u ns exceed the %.0f ns exposure period",
+			gd_errf(why, whylen, "slice %u: %u pulses x %u ns + readout %u ns exceed the %.0f ns exposure period",
 			    i, g->pulse_count, tl->pulse_period_ns, tl->readout_ns, exposure_ns);
 			return out_of_range(detail, i, GD_ACK_FIELD_FRAME_PERIOD);
 		}
@@ -139,7 +126,7 @@ enum gd_ack_result gd_timing_plan_build(const struct gd_timing_limits *tl, const
 		t->pulse_width = gd_ns_to_ticks(tl->clock_hz, g->pulse_width_ns);
 		t->pulse_count = g->pulse_count;
 		if (t->gate_width == 0 || t->pulse_width == 0) {
-			say(why, whylen, "slice %u: width below one tick of the %llu Hz clock", i,
+			gd_errf(why, whylen, "slice %u: width below one tick of the %llu Hz clock", i,
 			    (unsigned long long)tl->clock_hz);
 			return out_of_range(detail, i, t->gate_width == 0 ? GD_ACK_FIELD_GATE_WIDTH
 									   : GD_ACK_FIELD_PULSE_WIDTH);
@@ -195,7 +182,7 @@ struct gd_sequencer *gd_sequencer_new(const struct gd_timing_limits *tl, const s
 	s->tl = *tl;
 	s->sl = *sl;
 	if (gd_timing_plan_build(tl, sl, defaults, &s->active, &detail, msg, sizeof(msg)) != GD_ACK_OK) {
-		say(why, whylen, "default gates: %s", msg);
+		gd_errf(why, whylen, "default gates: %s", msg);
 		free(s);
 		return NULL;
 	}

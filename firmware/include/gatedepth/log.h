@@ -8,6 +8,7 @@
 #define GATEDEPTH_LOG_H
 
 #include <stdarg.h>
+#include <stddef.h>
 
 enum gd_log_level {
 	GD_LOG_ERR = 3,
@@ -28,5 +29,9 @@ void gd_log_set_quiet(int quiet);
 
 void gd_log(int level, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 void gd_vlog(int level, const char *fmt, va_list ap);
+
+/* Format an error/reason message into a caller's buffer (buf NULL or len 0: nothing).
+ * The one helper behind every module's "char *err, size_t len" out-parameter. */
+void gd_errf(char *buf, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 
 #endif /* GATEDEPTH_LOG_H */
