@@ -16,22 +16,28 @@ from pathlib import Path
 
 from gatedepth import MODELS_DIR, REPO_ROOT
 
-# Per variant: architecture, width, crop, batch, and the steps of stages 1, 2, 3.
+# Per variant: architecture, width, crop, batch, the steps of stages 1, 2, 3, wall-clock caps, and
+# optionally ``init_from``: another entry trained first (not shipped) whose generator starts this one.
 SCHEDULES: dict[str, dict[str, dict]] = {
     "short": {
-        # Wall-clock caps (minutes for stages 1+2, stage 3) keep both models inside ~45 min on 2
-        # shared cores; the steps actually done are in each run's results.json and the model card.
-        # Measured: with ~7 sessions sharing 2 cores, one session gets ~0.3 core, so the short
-        # schedule also narrows D (width 16), uses 96x192 crops and a 4x higher learning rate.
-        "paper": {"arch": "paper", "width": 32, "crop": (96, 192), "batch": 4, "steps": (600, 400, 120),
-                  "minutes": (27.0, 5.0), "lr": 4e-4, "disc_width": 16},
-        "realtime": {"arch": "realtime", "width": 16, "crop": (96, 192), "batch": 4,
-                     "steps": (1200, 800, 200), "minutes": (9.0, 2.5), "lr": 4e-4, "disc_width": 16},
+        # Wall-clock caps (minutes for stages 1+2, stage 3); the steps actually done are in each run's
+        # results.json and the model card. Full-height crops (720 rows): pixels without laser signal
+        # (below the beam cut-off, beyond the last gate) are decided by image position, which a
+        # network only learns when its crop borders are the image's borders; 96-row crops made the
+        # first shipped models fail on the near road (HIL MAE 16 m).
+        # paper_pre is session 1's run (96x192 crops, 2 cores shared by ~7 jobs); paper continues
+        # from it on full-height crops.
+        "paper_pre": {"arch": "paper", "width": 32, "crop": (96, 192), "batch": 4, "steps": (600, 400, 0),
+                      "minutes": (27.0, 0.0), "lr": 4e-4, "disc_width": 16},
+        "paper": {"arch": "paper", "width": 32, "crop": (720, 192), "batch": 2, "steps": (800, 500, 120),
+                  "minutes": (95.0, 5.0), "lr": 2e-4, "disc_width": 16, "init_from": "paper_pre"},
+        "realtime": {"arch": "realtime", "width": 24, "crop": (720, 384), "batch": 4,
+                     "steps": (1600, 1000, 200), "minutes": (95.0, 2.5), "lr": 4e-4, "disc_width": 16},
     },
     "full": {
-        "paper": {"arch": "paper", "width": 32, "crop": (256, 512), "batch": 8,
+        "paper": {"arch": "paper", "width": 32, "crop": (720, 640), "batch": 8,
                   "steps": (60000, 40000, 10000), "minutes": (0.0, 0.0), "lr": 1e-4, "disc_width": 64},
-        "realtime": {"arch": "realtime", "width": 16, "crop": (256, 512), "batch": 16,
+        "realtime": {"arch": "realtime", "width": 24, "crop": (720, 640), "batch": 16,
                      "steps": (60000, 40000, 10000), "minutes": (0.0, 0.0), "lr": 1e-4, "disc_width": 64},
     },
 }
@@ -67,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                                        "--work .cache/model")
     p.add_argument("--work", type=Path, default=REPO_ROOT / ".cache" / "model", help="work folder")
     p.add_argument("--schedule", choices=sorted(SCHEDULES), default="short")
-    p.add_argument("--variants", default="paper,realtime")
+    p.add_argument("--variants", default="paper,realtime", help="shipped variants to train/ship")
     p.add_argument("--sim_frames", type=int, default=300)
     p.add_argument("--sim_seed", type=int, default=1)
     p.add_argument("--seed", type=int, default=0, help="training seed")
@@ -90,10 +96,17 @@ def main(argv: list[str] | None = None) -> int:
             sh([sys.executable, "-m", "gatedepth", "simulate", "--out", str(data), "--frames",
                 str(opts.sim_frames), "--seed", str(opts.sim_seed)])
         for name in variants:
-            v = SCHEDULES[opts.schedule][name]
+            sched = SCHEDULES[opts.schedule]
+            v = sched[name]
             base, s3 = work / "runs" / name, work / "runs" / f"{name}_stage3"
+            init = None
+            if "init_from" in v:
+                pre = work / "runs" / v["init_from"]
+                if not (pre / "generator.pt").exists():
+                    sh(train_cmd(opts, sched[v["init_from"]], pre, "1,2", None, data))
+                init = pre / "generator.pt"
             if not (base / "generator.pt").exists():
-                sh(train_cmd(opts, v, base, "1,2", None, data))
+                sh(train_cmd(opts, v, base, "1,2", init, data))
             if not (s3 / "generator.pt").exists():
                 sh(train_cmd(opts, v, s3, "3", base / "generator.pt", data))
     if opts.steps in ("all", "ship"):

@@ -214,6 +214,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             if (rd / "results.json").exists():
                 done.update(json.loads((rd / "results.json").read_text()))
         steps_done = [int(done.get(str(k), {}).get("steps_done", 0)) for k in (1, 2, 3)]
+        warm = warm_start(work, schedule, name)
         card = {
             "format": "gatedepth-model-card/1",
             "name": f"gated2depth-{name}-int8",
@@ -228,7 +229,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             "calibration_id": profiles.calibration_id,
             "gates": gates.to_dict(),
             "dark_levels": list(dark),
-            "stride": 16,
+            "stride": stride_of(run_dir),
             "input": {"name": "slices", "shape": ["N", 3, "H", "W"], "dtype": "float32",
                       "preprocessing": "per slice (z_i - dark_i - (ambient - dark_ambient)) / 1023, ambient "
                                        "term only if an ambient exposure exists; clip [-0.1, 1]; pad H, W "
@@ -248,6 +249,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                 "lr": v["lr"], "disc_width": v["disc_width"],
                 "validation_after_each_stage": done,
                 "full_schedule_steps": list(FULL_STEPS[name]),
+                "warm_start": warm,
                 "config": json.loads((run_dir / "config.json").read_text()),
                 "data": {"simulator": "gatedepth simulate", "frames": opts.sim_frames, "seed": opts.sim_seed,
                          "simulation_json": sim_meta if len(json.dumps(sim_meta)) < 4000 else "see dataset"},
@@ -264,6 +266,24 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
         print(f"shipped {dst} ({len(data_bytes) / 1e6:.1f} MB, {tag})")
 
 
+def stride_of(run: Path) -> int:
+    gen, _ = load_generator(run / "generator.pt")
+    return int(gen.stride)
+
+
+def warm_start(work: Path, schedule: dict, name: str) -> dict | None:
+    """The run a variant started from (``init_from`` in the schedule): its config and results."""
+    pre = schedule[name].get("init_from")
+    if pre is None:
+        return None
+    rd = work / "runs" / pre
+    v = schedule[pre]
+    done = json.loads((rd / "results.json").read_text()) if (rd / "results.json").exists() else {}
+    return {"run": pre, "crop": list(v["crop"]), "batch": v["batch"], "lr": v["lr"],
+            "steps_stage1_2": [int(done.get(str(k), {}).get("steps_done", 0)) for k in (1, 2)],
+            "validation_after_each_stage": done}
+
+
 FULL_STEPS = {"paper": (60000, 40000, 10000), "realtime": (60000, 40000, 10000)}
 INPUT_TEXT = ("; in front of the first conv a fixed FP32 transform turns z/1023 into the three slice ratios "
               "and a log total level (4 channels), which keeps 8-bit activations well conditioned")
@@ -271,9 +291,12 @@ ARCH_TEXT = {
     "paper": "Gated2Depth multi-scale U-Net: encoder 32-64-128-256-512 (two 3x3 conv + LeakyReLU 0.2 per "
              "level, 2x2 max-pool), decoder 2x2 stride-2 transposed convs + skip concatenation, 1x1 "
              "outputs at 1, 1/2, 1/4 (only full scale exported)",
-    "realtime": "real-time variant: stride-2 stem, depthwise-separable encoder 16-32-64-96 down to 1/16, "
-                "decoder with 2x2 transposed convs + skips to 1/2, guided 2x upsampling fused with the raw "
-                "slices at full resolution; outputs at 1, 1/2, 1/4 (only full scale exported)",
+    "realtime": "real-time variant (ours): 4x4 stride-4 stem (a learned space-to-depth that sees every "
+                "pixel), dense 3x3 convs at 1/4, 1/8, 1/16 (channels 2, 3, 4 x width; three at 1/16, one "
+                "dilated, for context), decoder with 2x2 transposed convs + skips back to 1/4, and a 1x1 "
+                "head predicting 16 sub-pixel depths per 1/4-scale cell, rearranged to full resolution "
+                "by DepthToSpace: no learned layer runs at full resolution; outputs at 1, 1/4, 1/8 (only "
+                "full scale exported)",
 }
 
 
@@ -283,6 +306,11 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     full = " / ".join(str(s) for s in t["full_schedule_steps"])
     planned = " / ".join(str(s) for s in t["steps_planned_stage1_2_3"])
     caps = " / ".join(str(s) for s in t["minutes_cap_stages12_stage3"])
+    w = t.get("warm_start")
+    warm_text = "" if not w else (
+        f"Starts from the run `{w['run']}` ({' / '.join(str(s) for s in w['steps_stage1_2'])} iterations of "
+        f"stages 1 / 2 on {w['crop'][0]}x{w['crop'][1]} crops, batch {w['batch']}, lr {w['lr']}, trained "
+        "while ~7 jobs shared the 2 cores), then: ")
     gate_rows = [[s["delay_ns"], s["gate_width_ns"], s["pulse_width_ns"], s["pulse_count"]]
                  for s in card["gates"]["slices"]]
     rows = []
@@ -318,12 +346,12 @@ clipped to [{card['output']['min_depth_m']}, {card['output']['max_depth_m']}].
 {card['quantization']}.
 
 ## Training
-**Short CPU schedule — far from converged.** Trained on 2 CPU cores shared with six other jobs (about a
-third of a core each) inside a ~45 minute budget for both shipped models: {steps} iterations of stages
-1 / 2 / 3 (planned {planned}, capped at {caps} minutes for stages 1+2 / 3), batch {t['batch']},
-{t['crop'][0]}x{t['crop'][1]} crops of full-resolution frames, Adam lr {t['lr']} (the paper's 1e-4 x4 for the
-short run), PatchGAN narrowed to base width {t['disc_width']} (paper 64; its loss weight is 1e-3).
-A full schedule (`--schedule full`: lr 1e-4, D width 64, 256x512 crops, GPUs, `--nproc` for DDP) is
+**Short CPU schedule — far from converged.** {warm_text}{steps} iterations of stages 1 / 2 / 3 (planned
+{planned}, capped at {caps} minutes for stages 1+2 / 3), batch {t['batch']}, {t['crop'][0]}x{t['crop'][1]}
+crops of full-resolution frames (full height: the crop borders are the image's borders, so pixels
+without laser signal can be decided by position), Adam lr {t['lr']}, PatchGAN narrowed to base
+width {t['disc_width']} (paper 64; its loss weight is 1e-3), one torch thread on a 2-core machine.
+A full schedule (`--schedule full`: lr 1e-4, D width 64, 720x640 crops, GPUs, `--nproc` for DDP) is
 {full} iterations; expect clearly better numbers from it.
 Command: `{t['command']}`. Data: `{t['data']['simulator']} --frames {t['data']['frames']} --seed
 {t['data']['seed']}` (repo commit `{t['repo_commit']}`); stage 3 on the unlabelled real frame
