@@ -1,7 +1,8 @@
 """`make model`: simulate -> train (paper + real-time, stages 1-2, then 3) -> export -> INT8 -> evaluate ->
 model cards in models/quantized/. Every step is skipped when its output exists (resumable).
 
-The default schedule is the short CPU schedule the shipped models were trained with; ``--schedule
+Variants train side by side (one process each). The default schedule is the short CPU schedule
+the shipped models were trained with (~1 h 45 min on 2 cores); ``--schedule
 full`` is the one to run on GPUs (paper-like iteration counts at full width and larger crops).
 """
 
@@ -9,28 +10,23 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from gatedepth import MODELS_DIR, REPO_ROOT
 
-# Per variant: architecture, width, crop, batch, the steps of stages 1, 2, 3, wall-clock caps, and
-# optionally ``init_from``: another entry trained first (not shipped) whose generator starts this one.
+# Per variant: architecture, width, crop, batch, the steps of stages 1, 2, 3, and wall-clock caps.
 SCHEDULES: dict[str, dict[str, dict]] = {
     "short": {
         # Wall-clock caps (minutes for stages 1+2, stage 3); the steps actually done are in each run's
         # results.json and the model card. Full-height crops (720 rows): pixels without laser signal
         # (below the beam cut-off, beyond the last gate) are decided by image position, which a
-        # network only learns when its crop borders are the image's borders; 96-row crops made the
-        # first shipped models fail on the near road (HIL MAE 16 m).
-        # paper_pre is session 1's run (96x192 crops, 2 cores shared by ~7 jobs); paper continues
-        # from it on full-height crops.
-        "paper_pre": {"arch": "paper", "width": 32, "crop": (96, 192), "batch": 4, "steps": (600, 400, 0),
-                      "minutes": (27.0, 0.0), "lr": 4e-4, "disc_width": 16},
+        # network only learns when its crop borders are the image's borders. One torch thread per
+        # model, both models at once on the 2 cores.
         "paper": {"arch": "paper", "width": 32, "crop": (720, 192), "batch": 2, "steps": (800, 500, 120),
-                  "minutes": (95.0, 5.0), "lr": 2e-4, "disc_width": 16, "init_from": "paper_pre"},
+                  "minutes": (95.0, 5.0), "lr": 4e-4, "disc_width": 16},
         "realtime": {"arch": "realtime", "width": 24, "crop": (720, 384), "batch": 4,
                      "steps": (1600, 1000, 200), "minutes": (95.0, 2.5), "lr": 4e-4, "disc_width": 16},
     },
@@ -44,9 +40,14 @@ SCHEDULES: dict[str, dict[str, dict]] = {
 REAL_EXAMPLE = REPO_ROOT.parent / "shared" / "data" / "real" / "gated2gated_example"
 
 
-def sh(cmd: list[str], env: dict[str, str] | None = None) -> None:
-    print("+", " ".join(cmd), flush=True)
-    subprocess.run(cmd, check=True, env={**os.environ, **(env or {})})
+def sh(cmd: list[str], log: Path | None = None) -> None:
+    """Run ``cmd``; with ``log``, its output (tqdm progress included) goes there instead."""
+    print("+", " ".join(cmd) + (f"  > {log}" if log else ""), flush=True)
+    if log is None:
+        subprocess.run(cmd, check=True)
+        return
+    with open(log, "a") as f:
+        subprocess.run(cmd, check=True, stdout=f, stderr=subprocess.STDOUT)
 
 
 def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: str, init: Path | None,
@@ -65,6 +66,16 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
     cmd += ["--max_minutes", str(minutes), "--lr", str(variant["lr"]),
             "--disc_width", str(variant["disc_width"])]
     return cmd + (["--init", str(init)] if init is not None else [])
+
+
+def train_variant(opts: argparse.Namespace, name: str, work: Path, data: Path) -> None:
+    """Stages 1+2, then stage 3 from their generator; a finished run is skipped (resumable)."""
+    v = SCHEDULES[opts.schedule][name]
+    base, s3 = work / "runs" / name, work / "runs" / f"{name}_stage3"
+    if not (base / "generator.pt").exists():
+        sh(train_cmd(opts, v, base, "1,2", None, data), log=work / f"train_{name}.log")
+    if not (s3 / "generator.pt").exists():
+        sh(train_cmd(opts, v, s3, "3", base / "generator.pt", data), log=work / f"train_{name}_stage3.log")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -94,31 +105,18 @@ def main(argv: list[str] | None = None) -> int:
     if opts.steps in ("all", "train"):
         if not (data / "simulation.json").exists():
             sh([sys.executable, "-m", "gatedepth", "simulate", "--out", str(data), "--frames",
-                str(opts.sim_frames), "--seed", str(opts.sim_seed)])
-        for name in variants:
-            sched = SCHEDULES[opts.schedule]
-            v = sched[name]
-            base, s3 = work / "runs" / name, work / "runs" / f"{name}_stage3"
-            init = None
-            if "init_from" in v:
-                pre = work / "runs" / v["init_from"]
-                if not (pre / "generator.pt").exists():
-                    sh(train_cmd(opts, sched[v["init_from"]], pre, "1,2", None, data))
-                init = pre / "generator.pt"
-            if not (base / "generator.pt").exists():
-                sh(train_cmd(opts, v, base, "1,2", init, data))
-            if not (s3 / "generator.pt").exists():
-                sh(train_cmd(opts, v, s3, "3", base / "generator.pt", data))
+                str(opts.sim_frames), "--seed", str(opts.sim_seed), "--workers", str(os.cpu_count() or 1)])
+        # Variants train side by side, one process each (``--threads`` torch threads per process):
+        # on 2 cores two 1-thread runs did more work than one 2-thread run after the other.
+        parallel = max(1, min(len(variants), (os.cpu_count() or 1) // max(1, opts.threads * opts.nproc)))
+        with ThreadPoolExecutor(max_workers=parallel) as pool:
+            for fut in [pool.submit(train_variant, opts, name, work, data) for name in variants]:
+                fut.result()
     if opts.steps in ("all", "ship"):
         from .ship import ship
 
         ship(work, data, variants, opts, SCHEDULES[opts.schedule])
     return 0
-
-
-def copy(src: Path, dst: Path) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dst)
 
 
 if __name__ == "__main__":

@@ -214,7 +214,6 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             if (rd / "results.json").exists():
                 done.update(json.loads((rd / "results.json").read_text()))
         steps_done = [int(done.get(str(k), {}).get("steps_done", 0)) for k in (1, 2, 3)]
-        warm = warm_start(work, schedule, name)
         card = {
             "format": "gatedepth-model-card/1",
             "name": f"gated2depth-{name}-int8",
@@ -249,7 +248,6 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                 "lr": v["lr"], "disc_width": v["disc_width"],
                 "validation_after_each_stage": done,
                 "full_schedule_steps": list(FULL_STEPS[name]),
-                "warm_start": warm,
                 "config": json.loads((run_dir / "config.json").read_text()),
                 "data": {"simulator": "gatedepth simulate", "frames": opts.sim_frames, "seed": opts.sim_seed,
                          "simulation_json": sim_meta if len(json.dumps(sim_meta)) < 4000 else "see dataset"},
@@ -269,19 +267,6 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
 def stride_of(run: Path) -> int:
     gen, _ = load_generator(run / "generator.pt")
     return int(gen.stride)
-
-
-def warm_start(work: Path, schedule: dict, name: str) -> dict | None:
-    """The run a variant started from (``init_from`` in the schedule): its config and results."""
-    pre = schedule[name].get("init_from")
-    if pre is None:
-        return None
-    rd = work / "runs" / pre
-    v = schedule[pre]
-    done = json.loads((rd / "results.json").read_text()) if (rd / "results.json").exists() else {}
-    return {"run": pre, "crop": list(v["crop"]), "batch": v["batch"], "lr": v["lr"],
-            "steps_stage1_2": [int(done.get(str(k), {}).get("steps_done", 0)) for k in (1, 2)],
-            "validation_after_each_stage": done}
 
 
 FULL_STEPS = {"paper": (60000, 40000, 10000), "realtime": (60000, 40000, 10000)}
@@ -306,11 +291,6 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     full = " / ".join(str(s) for s in t["full_schedule_steps"])
     planned = " / ".join(str(s) for s in t["steps_planned_stage1_2_3"])
     caps = " / ".join(str(s) for s in t["minutes_cap_stages12_stage3"])
-    w = t.get("warm_start")
-    warm_text = "" if not w else (
-        f"Starts from the run `{w['run']}` ({' / '.join(str(s) for s in w['steps_stage1_2'])} iterations of "
-        f"stages 1 / 2 on {w['crop'][0]}x{w['crop'][1]} crops, batch {w['batch']}, lr {w['lr']}, trained "
-        "while ~7 jobs shared the 2 cores), then: ")
     gate_rows = [[s["delay_ns"], s["gate_width_ns"], s["pulse_width_ns"], s["pulse_count"]]
                  for s in card["gates"]["slices"]]
     rows = []
@@ -346,7 +326,7 @@ clipped to [{card['output']['min_depth_m']}, {card['output']['max_depth_m']}].
 {card['quantization']}.
 
 ## Training
-**Short CPU schedule — far from converged.** {warm_text}{steps} iterations of stages 1 / 2 / 3 (planned
+**Short CPU schedule — far from converged.** {steps} iterations of stages 1 / 2 / 3 (planned
 {planned}, capped at {caps} minutes for stages 1+2 / 3), batch {t['batch']}, {t['crop'][0]}x{t['crop'][1]}
 crops of full-resolution frames (full height: the crop borders are the image's borders, so pixels
 without laser signal can be decided by position), Adam lr {t['lr']}, PatchGAN narrowed to base
