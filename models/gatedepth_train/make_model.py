@@ -9,13 +9,16 @@ full`` is the one to run on GPUs (paper-like iteration counts at full width and 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import shutil
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from gatedepth import MODELS_DIR, REPO_ROOT
+from gatedepth.sim.fingerprint import simulator_fingerprint
 
 # Per variant: architecture, width, crop, batch, the steps of stages 1, 2, 3, and wall-clock caps.
 SCHEDULES: dict[str, dict[str, dict]] = {
@@ -68,6 +71,14 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
     return cmd + (["--init", str(init)] if init is not None else [])
 
 
+def dataset_fingerprint(data: Path) -> str | None:
+    """The simulator fingerprint recorded in ``data``; None if there is no dataset, "" if unrecorded."""
+    meta = data / "simulation.json"
+    if not meta.exists():
+        return None
+    return str(json.loads(meta.read_text()).get("simulator", ""))
+
+
 def train_variant(opts: argparse.Namespace, name: str, work: Path, data: Path) -> None:
     """Stages 1+2, then stage 3 from their generator; a finished run is skipped (resumable)."""
     v = SCHEDULES[opts.schedule][name]
@@ -103,6 +114,11 @@ def main(argv: list[str] | None = None) -> int:
     data = work / "sim"
     variants = [v for v in opts.variants.split(",") if v]
     if opts.steps in ("all", "train"):
+        stale = dataset_fingerprint(data)
+        if stale is not None and stale != simulator_fingerprint():
+            # Rendered by another simulator version: training on it teaches yesterday's camera.
+            print(f"{data}: rendered by simulator {stale}, now {simulator_fingerprint()}: re-rendering")
+            shutil.rmtree(data)
         if not (data / "simulation.json").exists():
             sh([sys.executable, "-m", "gatedepth", "simulate", "--out", str(data), "--frames",
                 str(opts.sim_frames), "--seed", str(opts.sim_seed), "--workers", str(os.cpu_count() or 1)])

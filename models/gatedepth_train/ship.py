@@ -250,6 +250,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                 "full_schedule_steps": list(FULL_STEPS[name]),
                 "config": json.loads((run_dir / "config.json").read_text()),
                 "data": {"simulator": "gatedepth simulate", "frames": opts.sim_frames, "seed": opts.sim_seed,
+                         "simulator_fingerprint": sim_meta.get("simulator", "unrecorded"),
                          "simulation_json": sim_meta if len(json.dumps(sim_meta)) < 4000 else "see dataset"},
                 "real_frames_stage3": str(Path(opts.real).name),
                 "repo_commit": git_commit(),
@@ -334,7 +335,8 @@ width {t['disc_width']} (paper 64; its loss weight is 1e-3), one torch thread on
 A full schedule (`--schedule full`: lr 1e-4, D width 64, 720x640 crops, GPUs, `--nproc` for DDP) is
 {full} iterations; expect clearly better numbers from it.
 Command: `{t['command']}`. Data: `{t['data']['simulator']} --frames {t['data']['frames']} --seed
-{t['data']['seed']}` (repo commit `{t['repo_commit']}`); stage 3 on the unlabelled real frame
+{t['data']['seed']}` (simulator fingerprint `{t['data']['simulator_fingerprint']}`, repo commit
+`{t['repo_commit']}`); stage 3 on the unlabelled real frame
 `{t['real_frames_stage3']}`. Trained {t['date']}.
 
 ## Metrics (held-out simulated test split, dense ground truth, 3-150 m)

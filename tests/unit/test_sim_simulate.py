@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from gatedepth.cli import main
 from gatedepth.dataset import AMBIENT_DIR, DENSE_DIR, LIDAR_DIR, SLICE_DIRS, SPLIT_NAMES, Dataset
+from gatedepth.sim.fingerprint import simulator_fingerprint
 
 
 def run_simulate(out, *extra):
@@ -45,6 +46,25 @@ def test_simulate_writes_all_folders_splits_and_matching_sizes(tmp_path):
     meta = json.loads((out / "simulation.json").read_text())
     conds = {s["night"] for s in meta["sequences"]}
     assert conds == {True, False}  # both day and night
+    assert meta["simulator"] == simulator_fingerprint()
+
+
+def test_fingerprint_changes_with_any_simulator_source(tmp_path, monkeypatch):
+    from gatedepth.sim import fingerprint
+
+    # The real list covers the beam/shading code, the sequence plan and the calibration.
+    names = {p.name for p in fingerprint.SOURCES}
+    assert {"shadow.py", "drive.py", "simulate.py", "measurement.py", "calibration.json"} <= names
+    srcs = []
+    for name in ("shade.py", "calibration.json"):
+        (tmp_path / "pkg").mkdir(exist_ok=True)
+        srcs.append(tmp_path / "pkg" / name)
+        srcs[-1].write_text("v1")
+    monkeypatch.setattr(fingerprint, "SOURCES", tuple(srcs))
+    before = fingerprint.simulator_fingerprint()
+    assert fingerprint.simulator_fingerprint() == before  # deterministic
+    srcs[1].write_text("v2")  # e.g. a recalibration: frames would differ
+    assert fingerprint.simulator_fingerprint() != before
 
 
 def test_splits_hold_out_whole_sequences(tmp_path):

@@ -23,6 +23,7 @@ from tqdm import tqdm
 from gatedepth.cli import CommandError
 from gatedepth.dataset import AMBIENT_DIR, DENSE_DIR, LIDAR_DIR, SLICE_DIRS, SPLIT_NAMES, DatasetWriter
 from gatedepth.gates import GateConfig, default_gates
+from gatedepth.sim.fingerprint import simulator_fingerprint
 
 PARTIAL_DIR = ".partial"
 ORDER = (AMBIENT_DIR, DENSE_DIR, LIDAR_DIR, SLICE_DIRS[2], SLICE_DIRS[1], SLICE_DIRS[0])
@@ -178,8 +179,9 @@ def run(args: argparse.Namespace) -> int:
     for sq in seqs:
         splits[f"{sq['split']}_{'night' if sq['night'] else 'day'}"] += done[sq["sequence"]]
     DatasetWriter(root).write_splits(splits)
-    meta = {"seed": args.seed, "frames": args.frames, "size": list(size), "dt": args.dt,
-            "gates": gates.to_dict(), "randomize": not args.no_randomize, "sequences": seqs}
+    meta = {"simulator": simulator_fingerprint(), "seed": args.seed, "frames": args.frames,
+            "size": list(size), "dt": args.dt, "gates": gates.to_dict(), "randomize": not args.no_randomize,
+            "sequences": seqs}
     (root / "simulation.json").write_text(json.dumps(meta, indent=1, default=str))
     shutil.rmtree(root / PARTIAL_DIR, ignore_errors=True)
     counts = ", ".join(f"{k} {len(v)}" for k, v in splits.items())

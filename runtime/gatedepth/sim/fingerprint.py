@@ -1,0 +1,33 @@
+"""Which simulator rendered a dataset: a hash of everything that decides the pixels.
+
+A dataset on disk outlives the code that rendered it. Session 1 trained the first shipped models
+on frames rendered minutes before the flood-beam cut-off was added to the simulator, so they had
+never seen a near road without laser return and failed on it in the HIL rig (MAE 16 m). Datasets
+now carry this fingerprint (``simulation.json``) and `make model` re-renders a stale one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from gatedepth import HW_DIR
+
+_PKG = Path(__file__).resolve().parent.parent
+# Scene, shading, beam, noise, profiles, the calibration and the sequence plan (`gatedepth simulate`):
+# the inputs of every rendered pixel.
+SOURCES = (*sorted((_PKG / "sim").glob("*.py")), _PKG / "commands" / "simulate.py", _PKG / "measurement.py",
+           _PKG / "noise.py",
+           _PKG / "profiles.py", _PKG / "gates.py",
+           *sorted(p for p in (HW_DIR / "profiles").glob("*") if p.suffix in (".json", ".txt", ".conf")))
+
+
+def simulator_fingerprint() -> str:
+    """sha256 (first 16 hex digits) over the simulator's sources, in a fixed order."""
+    h = hashlib.sha256()
+    for path in SOURCES:
+        if path.name == "fingerprint.py":
+            continue
+        h.update(path.relative_to(path.parents[1]).as_posix().encode() + b"\0")
+        h.update(path.read_bytes() if path.exists() else b"missing")
+    return h.hexdigest()[:16]
