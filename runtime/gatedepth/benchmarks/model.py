@@ -25,18 +25,22 @@ CONV_OPS = {"Conv", "QLinearConv", "ConvInteger", "FusedConv", "NhwcQLinearConv"
 MATMUL_MKN = (1024, 4096, 4096)
 
 
-def bench_frames(n: int = 2) -> list[np.ndarray]:
-    """Preprocessed (1,3,720,1280) inputs from the simulator (night drive)."""
+def bench_frame_sets(n: int = 2) -> list[np.ndarray]:
+    """Raw uint16 (4,720,1280) frame sets (3 slices + ambient) from the simulator (night drive)."""
     from gatedepth.gates import default_gates
-    from gatedepth.measurement import default_sensor
     from gatedepth.sim import Drive, render_frame_set
 
-    drive, dark = Drive(seed=7, night=True), np.asarray(default_sensor().dark_levels)
-    out = []
-    for k in range(n):
-        z = render_frame_set(drive.scene_at(0.5 + 0.3 * k), default_gates(), np.random.default_rng(k))
-        out.append(normalise(z[:3], z[3], dark)[None])
-    return out
+    drive = Drive(seed=7, night=True)
+    return [render_frame_set(drive.scene_at(0.5 + 0.3 * k), default_gates(), np.random.default_rng(k))
+            for k in range(n)]
+
+
+def bench_frames(n: int = 2, frame_sets: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Preprocessed (1,3,720,1280) network inputs of ``frame_sets`` (default: ``bench_frame_sets(n)``)."""
+    from gatedepth.measurement import default_sensor
+
+    dark = np.asarray(default_sensor().dark_levels)
+    return [normalise(z[:3], z[3], dark)[None] for z in (frame_sets or bench_frame_sets(n))]
 
 
 def dequantize_qdq(model: onnx.ModelProto) -> onnx.ModelProto:
@@ -174,7 +178,18 @@ def torch_eager_ms(arch: str, width: int, frames: list[np.ndarray], repeats: int
         return time_ms(lambda x: gen(tframes[0] if x is None else x), tframes, repeats)  # type: ignore[arg-type]
 
 
-def bench_model(path: Path, frames: list[np.ndarray], repeats: int) -> dict:
+def decoder_ms(path: Path, frame_sets: list[np.ndarray], repeats: int, threads: int = 0) -> float:
+    """What the runtime pays per frame set: ModelDecoder.decode (ambient/dark subtraction,
+    normalisation, padding, network, crop, clip) on raw uint16 images."""
+    from gatedepth.gates import default_gates
+    from gatedepth.model_runtime import ModelDecoder
+
+    dec, gates = ModelDecoder(path, threads=threads), default_gates()
+    return time_ms(lambda z: dec.decode(z[:3], z[3], gates), frame_sets, repeats)
+
+
+def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
+                frame_sets: list[np.ndarray] | None = None) -> dict:
     card = ModelCard.load(card_path_for(path))
     int8_bytes = path.read_bytes()
     fp32_model = dequantize_qdq(onnx.load_from_string(int8_bytes))
@@ -198,13 +213,17 @@ def bench_model(path: Path, frames: list[np.ndarray], repeats: int) -> dict:
            "int8_network_tops": 2.0 * macs / (ms8 * 1e-3) / 1e12}
     if isinstance(eager, float):
         out["int8_speedup_vs_torch_eager"] = eager / ms8
+    if frame_sets:
+        out["ms_decoder_end_to_end"] = decoder_ms(path, frame_sets, repeats)
+        out["ms_decoder_end_to_end_1thread"] = decoder_ms(path, frame_sets, repeats, threads=1)
     return out
 
 
 def run(out_dir: Path) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    frames = bench_frames()
+    frame_sets = bench_frame_sets()
+    frames = bench_frames(frame_sets=frame_sets)
     result: dict = {"frame": f"{W}x{H}", "threads": "onnxruntime default (all cores)",
                     "note": "FP32 = the shipped INT8 model with dequantised weights (same network); "
                             "torch eager = same architecture, random weights"}
@@ -213,7 +232,7 @@ def run(out_dir: Path) -> dict:
             result[key] = f"skipped: {path} missing (make model)"
             continue
         print(f"bench model {key}: {path.name}", flush=True)
-        result[key] = bench_model(path, frames, repeats)
+        result[key] = bench_model(path, frames, repeats, frame_sets)
     result["matmulinteger_tops"] = matmul_integer_tops()
     for key in ("paper", "realtime"):
         if isinstance(result.get(key), dict):
@@ -245,6 +264,10 @@ def summary_text(r: dict) -> str:
                      f"{m['int8_speedup_vs_ort_fp32']:.2f}x" + vs_eager)
         lines.append(f"{'':9s} ORT INT8 on 1 thread {m['ms_onnxruntime_int8_1thread']:.0f} ms "
                      f"({1e3 / m['ms_onnxruntime_int8_1thread']:.1f} fps)")
+        if "ms_decoder_end_to_end" in m:
+            e2e, e2e1 = m["ms_decoder_end_to_end"], m["ms_decoder_end_to_end_1thread"]
+            lines.append(f"{'':9s} runtime decode (raw frames -> metres) {e2e:.0f} ms ({1e3 / e2e:.1f} fps), "
+                         f"1 thread {e2e1:.0f} ms ({1e3 / e2e1:.1f} fps)")
         lines.append(f"{'':9s} convs {m['conv_gmacs_per_frame']:.1f} GMAC, {m['int8_conv_ms']:.0f} ms -> "
                      f"{m['int8_conv_tops']:.2f} int8 TOPS")
     lines.append(f"MatMulInteger {MATMUL_MKN}: {r['matmulinteger_tops']:.2f} int8 TOPS")
