@@ -167,3 +167,45 @@ def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arc
     np.testing.assert_allclose(got32, want, atol=1e-3)
     spread = float(want.max() - want.min()) + 1e-6
     assert np.abs(got8 - got32).mean() < 0.05 * spread + 0.05
+
+
+def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(tmp_path, monkeypatch):
+    from gatedepth.sim.fingerprint import simulator_fingerprint
+    from gatedepth_train import make_model
+
+    work = tmp_path / "work"
+    (work / "sim").mkdir(parents=True)
+    (work / "sim" / "simulation.json").write_text(json.dumps({"simulator": "0123456789abcdef"}))
+    calls: list[tuple[str, float]] = []
+    running, peak = [0], [0]
+
+    def fake_sh(cmd: list[str], log: Path | None = None) -> None:
+        import time
+
+        if "simulate" in cmd:
+            calls.append(("simulate", 0.0))
+            out = Path(cmd[cmd.index("--out") + 1])
+            out.mkdir(parents=True)
+            (out / "simulation.json").write_text(json.dumps({"simulator": simulator_fingerprint()}))
+            return
+        running[0] += 1
+        peak[0] = max(peak[0], running[0])
+        time.sleep(0.2)
+        run = Path(cmd[cmd.index("--run_dir") + 1])
+        run.mkdir(parents=True)
+        (run / "generator.pt").write_bytes(b"")
+        calls.append((run.name, float(cmd[cmd.index("--max_minutes") + 1])))
+        running[0] -= 1
+
+    monkeypatch.setattr(make_model, "sh", fake_sh)
+    monkeypatch.setattr(make_model.os, "cpu_count", lambda: 2)
+    assert make_model.main(["--work", str(work), "--steps", "train"]) == 0
+    names = [c[0] for c in calls]
+    assert names[0] == "simulate"  # the stale dataset was replaced before any training
+    assert sorted(names[1:]) == ["paper", "paper_stage3", "realtime", "realtime_stage3"]
+    assert names.index("paper") < names.index("paper_stage3")  # stage 3 starts from stages 1+2
+    assert peak[0] == 2  # both variants at once on 2 cores
+    # A dataset from this simulator is kept; finished runs are skipped.
+    calls.clear()
+    assert make_model.main(["--work", str(work), "--steps", "train"]) == 0
+    assert calls == []
