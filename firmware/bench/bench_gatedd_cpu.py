@@ -1,6 +1,6 @@
 """CPU use of gatedd at 120 Hz in host mode (no CAN, fake GPIO), side by side: blank frames
-(--camera none) vs the real `sim` backend against a minimal simulated camera (UNIX socket +
-/dev/shm pixels, answering every EXPOSE at once so only gatedd's own cost is measured).
+(--camera none) vs the real `sim` backend against gatedepth.rig.fake_camera (answers every EXPOSE
+at once without touching the pixels, so only gatedd's own cost is measured).
 
 usage: bench_gatedd_cpu.py --gatedd build/firmware/x86_64/gatedd [--seconds 5]
 """
@@ -9,43 +9,16 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "runtime"))
+from gatedepth.rig.fake_camera import FakeCamera  # noqa: E402
 from gatedepth.ring import RingReader  # noqa: E402
-
-REGION = 8388608  # GD_CAMSIM_REGION_SIZE
-
-
-def camera(sock: socket.socket, stop: threading.Event) -> None:
-    conn, _ = sock.accept()
-    buf = b""
-    with conn:
-        conn.settimeout(0.2)
-        while not stop.is_set():
-            try:
-                data = conn.recv(4096)
-            except TimeoutError:
-                continue
-            if not data:
-                return
-            buf += data
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                words = line.split()
-                if words[:1] == [b"PING"]:
-                    conn.sendall(b"PONG\n")
-                elif words[:1] == [b"PROGRAM"]:
-                    conn.sendall(b"OK PROGRAM " + words[1] + b"\n")
-                elif words[:1] == [b"EXPOSE"]:
-                    conn.sendall(b"FRAME " + words[1] + b" " + words[2] + b"\n")
 
 
 def cpu_seconds(pid: int) -> float:
@@ -55,21 +28,10 @@ def cpu_seconds(pid: int) -> float:
 
 def measure(gatedd: str, seconds: float, backend: str, tmp: Path) -> tuple[float, float]:
     ring = tmp / f"ring-{backend}"
+    cam = FakeCamera(tmp, fill=False, name="gd-bench-camsim") if backend == "sim" else None
     args = [gatedd, "-c", str(REPO / "hw/ecu/gatedd.conf"), "--can", "none", "--gpio", "none", "--autorun",
-            "--vehicle-speed", "30", "--ring", str(ring), "--camera", backend]
-    stop = threading.Event()
-    th = None
-    if backend == "sim":
-        pixels = Path(f"/dev/shm/gd-bench-camsim-{os.getpid()}")
-        with pixels.open("wb") as f:
-            f.truncate(REGION)
-        sock_path = str(tmp / "camsim.sock")
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        sock.bind(sock_path)
-        sock.listen(1)
-        th = threading.Thread(target=camera, args=(sock, stop), daemon=True)
-        th.start()
-        args += ["--camera-control", sock_path, "--camera-pixels", str(pixels)]
+            "--vehicle-speed", "30", "--ring", str(ring),
+            *(cam.args() if cam is not None else ["--camera", backend])]
     proc = subprocess.Popen(args, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.0)  # start-up, first frame sets
@@ -81,9 +43,8 @@ def measure(gatedd: str, seconds: float, backend: str, tmp: Path) -> tuple[float
     finally:
         proc.terminate()
         proc.wait(timeout=10)
-        stop.set()
-        if backend == "sim":
-            pixels.unlink(missing_ok=True)
+        if cam is not None:
+            cam.close()
     return 100.0 * (c1 - c0) / (t1 - t0), (n1 - n0) / (t1 - t0)
 
 

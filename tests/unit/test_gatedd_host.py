@@ -3,21 +3,18 @@ socket + shared-memory pixels (camera_sim_proto.h), the frame ring read back wit
 
 from __future__ import annotations
 
-import os
 import shutil
-import socket
 import subprocess
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from gatedepth import HW_DIR, REPO_ROOT
+from gatedepth.rig.fake_camera import FakeCamera
 from gatedepth.ring import RingError, RingReader
 
 GATEDD = REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
-WIDTH, HEIGHT, STRIDE, REGION = 1280, 720, 1280 * 720 * 2 + 4096, 8388608
 
 
 @pytest.fixture(scope="module")
@@ -29,67 +26,10 @@ def gatedd() -> Path:
     return GATEDD
 
 
-class FakeCamera:
-    """Answers PING/PROGRAM/EXPOSE; writes image k = (seq * 4 + k) % 1024 everywhere; can stall."""
-
-    def __init__(self, tmp: Path) -> None:
-        self.pixels_path = Path(f"/dev/shm/gd-test-camsim-{os.getpid()}")
-        with self.pixels_path.open("w+b") as f:
-            f.truncate(REGION)
-        self.pixels = np.memmap(self.pixels_path, np.uint8, "r+", shape=(REGION,))
-        self.sock_path = str(tmp / "camsim.sock")
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        self.sock.bind(self.sock_path)
-        self.sock.listen(1)
-        self.stalled = threading.Event()
-        self.stop = threading.Event()
-        self.programs: list[str] = []
-        self.lasers: list[tuple[int, int, int]] = []
-        self.thread = threading.Thread(target=self.serve, daemon=True)
-        self.thread.start()
-
-    def image(self, k: int) -> np.ndarray:
-        return self.pixels[k * STRIDE: k * STRIDE + WIDTH * HEIGHT * 2].view(np.uint16).reshape(HEIGHT, WIDTH)
-
-    def serve(self) -> None:
-        conn, _ = self.sock.accept()
-        buf = b""
-        with conn:
-            conn.settimeout(0.1)
-            while not self.stop.is_set():
-                try:
-                    data = conn.recv(4096)
-                except TimeoutError:
-                    continue
-                if not data:
-                    return
-                buf += data
-                while b"\n" in buf:
-                    line, buf = buf.split(b"\n", 1)
-                    w = line.decode().split()
-                    if w[0] == "PING":
-                        conn.sendall(b"PONG\n")
-                    elif w[0] == "PROGRAM":
-                        self.programs.append(line.decode())
-                        conn.sendall(f"OK PROGRAM {w[1]}\n".encode())
-                    elif w[0] == "EXPOSE" and not self.stalled.is_set():
-                        seq, k, laser = int(w[1]), int(w[2]), int(w[3])
-                        self.lasers.append((seq, k, laser))
-                        self.image(k)[:] = (seq * 4 + k) % 1024
-                        conn.sendall(f"FRAME {seq} {k}\n".encode())
-
-    def close(self) -> None:
-        self.stop.set()
-        self.thread.join(timeout=5)
-        del self.pixels
-        self.pixels_path.unlink(missing_ok=True)
-
-
 def start(gatedd: Path, tmp: Path, cam: FakeCamera, *extra: str) -> tuple[subprocess.Popen[str], Path]:
     ring = tmp / "ring"
     args = [str(gatedd), "-c", str(HW_DIR / "ecu" / "gatedd.conf"), "--can", "none", "--gpio", "none",
-            "--ring", str(ring), "--camera", "sim", "--camera-control", cam.sock_path,
-            "--camera-pixels", str(cam.pixels_path), *extra]
+            "--ring", str(ring), *cam.args(), *extra]
     proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 10
     while True:  # until gatedd has written the ring header
