@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--real", type=Path, default=REAL_EXAMPLE, help="unlabelled real frames for stage 3")
     p.add_argument("--out", type=Path, default=MODELS_DIR, help="where the INT8 models and cards go")
     p.add_argument("--docs", type=Path, default=REPO_ROOT / "runtime" / "docs", help="README pictures")
-    p.add_argument("--eval_frames", type=int, default=8, help="frames per test split to evaluate")
+    p.add_argument("--eval_frames", type=int, default=20, help="frames per test split to evaluate (20: all)")
     p.add_argument("--steps", choices=["all", "train", "ship"], default="all",
                    help="train: only simulate+train; ship: only export/quantise/evaluate/cards")
     opts = p.parse_args(argv)

@@ -97,6 +97,26 @@ def evaluate(data: Path, nets: dict[str, Path], dark: tuple[float, ...],
     return results, example
 
 
+def drive_metrics(nets: dict[str, Path], dark: tuple[float, ...], frames: int = 6) -> dict[str, dict]:
+    """The HIL rig's and `make demo`'s drive, offline: the scenes its simulated camera serves by
+    default, at the calibration's gates; least squares against every network, dense ground truth."""
+    from gatedepth.rig.camera_server import DRIVE_FPS, DRIVE_NIGHT, DRIVE_SEED, DRIVE_T0_S
+    from gatedepth.sim import Drive, render_frame_set
+
+    drive, gates, lsq = Drive(seed=DRIVE_SEED, night=DRIVE_NIGHT), default_gates(), LsqDecoder()
+    sessions = {k: session(p) for k, p in nets.items()}
+    per: dict[str, list] = {"lsq": [], **{k: [] for k in sessions}}
+    for i in tqdm(range(frames), desc="evaluate HIL drive"):
+        scene = drive.scene_at(DRIVE_T0_S + i / DRIVE_FPS)
+        z = render_frame_set(scene, gates, np.random.default_rng(i))
+        d, valid = lsq.decode(z[:3], z[3], gates)
+        per["lsq"].append(compute_metrics(np.where(valid, d, 0.0), scene.depth, clip=SIM_CLIP))
+        x = normalise(z[:3], z[3], np.asarray(dark))
+        for k, s in sessions.items():
+            per[k].append(compute_metrics(run_net(s, x), scene.depth, clip=SIM_CLIP))
+    return {k: aggregate(v) for k, v in per.items()}
+
+
 def rerender_residual(slices: np.ndarray, depth: np.ndarray, profiles: object,
                       dark: np.ndarray, mask: np.ndarray) -> float:
     """RMS (DN) of z - (alpha C(d) + a) with the per-pixel least-squares alpha, a (3 slices, 2 unknowns)."""
@@ -173,12 +193,14 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
     eval_nets = dict(nets)
     results, example = evaluate(data, eval_nets, dark, max_frames=getattr(opts, "eval_frames", 8))
     real = real_frame({k: v for k, v in nets.items() if k.endswith("_int8")}, dark, opts.real, opts.docs)
-    (work / "eval.json").write_text(json.dumps({"sim": results, "real": real}, indent=1))
+    drive = drive_metrics({k: v for k, v in nets.items() if k.endswith("_int8")}, dark)
+    (work / "eval.json").write_text(json.dumps({"sim": results, "real": real, "hil_drive": drive}, indent=1))
     meta_path = data / "simulation.json"
     sim_meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     tables = []
     for split, res in results.items():
         tables.append(format_table([(k, v) for k, v in res.items()], title=f"{split} (simulated, dense GT)"))
+    tables.append(format_table(list(drive.items()), title="HIL drive (night street seed 1, dense GT)"))
     (work / "results.txt").write_text("\n\n".join(tables) + "\n\nreal frame:\n" + json.dumps(real, indent=1))
     print("\n\n".join(tables))
     print(json.dumps(real, indent=1))
@@ -259,6 +281,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             "metrics_sim_test": {split: {k: res[k] for k in res if k == "lsq" or k.startswith(name)}
                                  for split, res in results.items()},
             "real_frame": {k: v for k, v in real.items() if k == "lsq" or k.startswith(name)},
+            "metrics_hil_drive": {k: v for k, v in drive.items() if k == "lsq" or k.startswith(name)},
         }
         dst.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
         dst.with_suffix(".md").write_text(card_markdown(card, results, name))
@@ -304,6 +327,9 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     real = "\n".join(f"| {k} | {v.get('rerender_rms_dn', float('nan')):.2f} | "
                      f"{v.get('agree_lsq_delta1', float('nan')):.1f} |"
                      for k, v in card["real_frame"].items() if not k.startswith("_"))
+    drive_rows = "\n".join(f"| {k} | {m['rmse']:.2f} | {m['ard']:.3f} | {m['mae']:.2f} | {m['delta1']:.2f} | "
+                           f"{m['delta2']:.2f} | {m['delta3']:.2f} | {m['completeness']:.1f} |"
+                           for k, m in card.get("metrics_hil_drive", {}).items())
     return f"""# Model card: {card['name']}
 
 File `{card['file']}`, {card['size_bytes'] / 1e6:.2f} MB, sha256 `{card['sha256']}` (the runtime refuses
@@ -343,6 +369,11 @@ Command: `{t['command']}`. Data: `{t['data']['simulator']} --frames {t['data']['
 | split | method | RMSE [m] | ARD | MAE [m] | δ1 [%] | δ2 [%] | δ3 [%] | compl. [%] |
 |---|---|---|---|---|---|---|---|---|
 {chr(10).join(rows)}
+
+## HIL drive (the scenes the HIL rig and `make demo` serve; night street seed 1, 6 frame sets)
+| method | RMSE [m] | ARD | MAE [m] | δ1 [%] | δ2 [%] | δ3 [%] | compl. [%] |
+|---|---|---|---|---|---|---|---|
+{drive_rows}
 
 ## Real frame (no ground truth)
 Re-rendering residual (RMS DN of the slices explained by the depth with a free per-pixel albedo and ambient,

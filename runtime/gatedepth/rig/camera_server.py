@@ -55,11 +55,16 @@ class Served:
     mixed: bool = False  # the gates changed between its gated slices (must never happen)
 
 
+# The drive the rig's camera serves by default (HIL tests, `make demo`); model cards score it offline.
+DRIVE_SEED, DRIVE_NIGHT, DRIVE_FPS, DRIVE_T0_S = 1, True, 30.0, 0.5
+
+
 class FrameSource:
     """A loop of simulated scenes and their frame sets per gate configuration."""
 
-    def __init__(self, seed: int = 1, night: bool = True, n_scenes: int = 6, fps: float = 30.0,
-                 t0: float = 0.5, render_seed: int = 0, keep_configs: int = 4) -> None:
+    def __init__(self, seed: int = DRIVE_SEED, night: bool = DRIVE_NIGHT, n_scenes: int = 6,
+                 fps: float = DRIVE_FPS, t0: float = DRIVE_T0_S, render_seed: int = 0,
+                 keep_configs: int = 4) -> None:
         self.drive = Drive(seed=seed, night=night)
         self.times = [t0 + i / fps for i in range(n_scenes)]
         self.scenes: list = [None] * n_scenes
