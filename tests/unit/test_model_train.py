@@ -209,3 +209,29 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     calls.clear()
     assert make_model.main(["--work", str(work), "--steps", "train"]) == 0
     assert calls == []
+
+
+def test_ship_writes_a_model_the_runtime_loads_with_a_card_that_states_its_metrics(tiny_data, tmp_path):
+    import argparse
+
+    from gatedepth.model_runtime import ModelDecoder
+    from gatedepth_train.make_model import SCHEDULES
+    from gatedepth_train.ship import ship
+
+    work = tmp_path / "work"
+    Trainer(parse(tiny_opts(tiny_data, work / "runs" / "realtime", "1,2", arch="realtime"))).train()
+    opts = argparse.Namespace(schedule="short", sim_frames=5, sim_seed=3, real=REAL, out=tmp_path / "out",
+                              docs=tmp_path / "docs", eval_frames=2)
+    schedule = {"realtime": {**SCHEDULES["short"]["realtime"], "width": 4}}
+    ship(work, tiny_data, ["realtime"], opts, schedule)
+    model = tmp_path / "out" / "gated2depth_realtime_int8.onnx"
+    card = json.loads(model.with_suffix(".json").read_text())
+    dec = ModelDecoder(model)  # verifies the sha256 the card states
+    assert dec.stride == 16 and card["stages"] == "1,2"  # no stage-3 run: stage 2 ships
+    assert card["training"]["data"]["simulator_fingerprint"] == "unrecorded"  # synthetic data
+    drive = card["metrics_hil_drive"]
+    assert set(drive) == {"lsq", "realtime_stage2_int8"}  # the INT8 files that ship are scored
+    assert 0 < drive["lsq"]["completeness"] < 100 and drive["realtime_stage2_int8"]["completeness"] == 100
+    md = model.with_suffix(".md").read_text()
+    assert "## HIL drive" in md and card["sha256"] in md
+    assert (tmp_path / "docs" / "model_real_frame.png").exists()
