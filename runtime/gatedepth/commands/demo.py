@@ -28,8 +28,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="rig: gatedd in the QEMU VM; host: gatedd on the host; auto: the rig if it can run")
     p.add_argument("--live", action="store_true", help="print per-frame latency and rate while running")
     p.add_argument("--model", type=Path, default=None,
-                   help=f"INT8 ONNX model, card beside it (default: {PAPER_MODEL.name}, "
-                        f"else {REALTIME_MODEL.name})")
+                   help=f"INT8 ONNX model, card beside it (default: the embedded one, {REALTIME_MODEL.name}, "
+                        f"else {PAPER_MODEL.name})")
     p.add_argument("--seed", type=int, default=1, help="which simulated street")
     p.epilog = "example: gatedepth demo --out out/demo --seconds 20 --live"
 

@@ -32,10 +32,11 @@ from gatedepth.ring import RingError, RingReader
 
 
 def shipped_model() -> Path | None:
-    """The INT8 model the runtime uses by default: the paper generator, else the real-time variant."""
+    """The INT8 model the on-vehicle runtime uses by default: the real-time variant (it keeps up with
+    the camera on the ECU's cores; the paper U-Net decodes ~1.4 frames/s), else the paper generator."""
     from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL
 
-    return next((p for p in (PAPER_MODEL, REALTIME_MODEL) if p.exists()), None)
+    return next((p for p in (REALTIME_MODEL, PAPER_MODEL) if p.exists()), None)
 
 
 def digest(images: np.ndarray) -> list[str]:
