@@ -46,10 +46,10 @@ SYNC_SYNCED, SYNC_LOST = 1, 2
 # gives far more: frames decoded with the wrong gates' profiles 6.2 m, images shifted by 37 px
 # (a torn or misaddressed copy) 10.2 m. With a shipped INT8 model the chain is checked exactly
 # (the runtime's depth must equal the model applied offline to the images the camera delivered)
-# and its MAE only for sanity: the short-schedule real-time models measured 15.6-16.4 m on this
-# drive (their cards report 4.3-10.8 m on the training simulator's own test split).
+# and held to the same MAE limit, over every pixel: the shipped real-time INT8 model measured
+# 2.84-2.90 m per frame set here (session 1's models, trained on frames rendered before the beam
+# cut-off was simulated, read the unlit near road as 80 m: 15.6-16.4 m).
 MAE_LIMIT_M = 4.5
-MODEL_MAE_SANITY_M = 20.0
 # Vehicle time of a frame set vs the simulator's true vehicle time at the frame set's guest
 # CLOCK_MONOTONIC stamp, mapped to the host clock (rig.gpio.guest_clock_offset_ns, < 1 ms). The
 # error is the daemon's CanTSyn error: SYNC/FUP cross slcan (~1.6 ms round trip) and must be
@@ -147,7 +147,7 @@ def test_1_steady_run_every_frame_set_in_order_depth_and_vehicle_time(rig: Rig, 
     # Depth against the simulated scene's ground truth.
     maes = []
     decoder = "model" if model_path() is not None else "lsq"
-    limit = MODEL_MAE_SANITY_M if decoder == "model" else MAE_LIMIT_M
+    limit = MAE_LIMIT_M
     for r in res:
         assert r["decoder"] == decoder
         if not r.get("saved"):
