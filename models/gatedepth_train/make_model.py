@@ -122,8 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         if not (data / "simulation.json").exists():
             sh([sys.executable, "-m", "gatedepth", "simulate", "--out", str(data), "--frames",
                 str(opts.sim_frames), "--seed", str(opts.sim_seed), "--workers", str(os.cpu_count() or 1)])
-        # Variants train side by side, one process each (``--threads`` torch threads per process):
-        # on 2 cores two 1-thread runs did more work than one 2-thread run after the other.
+        # Variants train side by side, one process each with ``--threads`` torch threads, as many at
+        # once as the cores allow (the shipped models: both at once, one thread each, on 2 cores).
         parallel = max(1, min(len(variants), (os.cpu_count() or 1) // max(1, opts.threads * opts.nproc)))
         with ThreadPoolExecutor(max_workers=parallel) as pool:
             for fut in [pool.submit(train_variant, opts, name, work, data) for name in variants]:
