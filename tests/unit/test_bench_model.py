@@ -27,11 +27,11 @@ def test_dequantised_twin_computes_the_same_depth_as_the_int8_model(frame_sets):
     d8, d32 = (s.run(None, {"slices": x})[0] for s in run)
     ratio = np.maximum(d8, 1.0) / np.maximum(d32, 1.0)
     ratio = np.maximum(ratio, 1.0 / ratio)
-    # Same weights, only activation rounding differs (measured on v1: median 5 %, 93 % of pixels within
-    # 25 %; the rest where the 8-bit activations flip a pixel between two gates' ranges). A wrong
-    # dequantisation (axis, zero point, scale) gives garbage depth instead.
+    # Same weights, only activation rounding differs. Measured: real-time v2 median 2.7 %, 99.5 % of
+    # pixels within 25 % (v1, with depthwise convs: 5 % and 93 %). A wrong dequantisation (axis,
+    # zero point, scale) gives garbage depth instead.
     assert np.median(ratio) < 1.10
-    assert np.mean(ratio < 1.25) > 0.85
+    assert np.mean(ratio < 1.25) > 0.9
 
 
 def test_bench_figures_are_measured_and_consistent(frame_sets):
