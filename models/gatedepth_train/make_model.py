@@ -114,10 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     data = work / "sim"
     variants = [v for v in opts.variants.split(",") if v]
     if opts.steps in ("all", "train"):
-        stale = dataset_fingerprint(data)
-        if stale is not None and stale != simulator_fingerprint():
+        recorded, current = dataset_fingerprint(data), simulator_fingerprint()
+        if recorded is not None and recorded != current:
             # Rendered by another simulator version: training on it teaches yesterday's camera.
-            print(f"{data}: rendered by simulator {stale}, now {simulator_fingerprint()}: re-rendering")
+            print(f"{data}: rendered by simulator {recorded}, now {current}: re-rendering")
             shutil.rmtree(data)
         if not (data / "simulation.json").exists():
             sh([sys.executable, "-m", "gatedepth", "simulate", "--out", str(data), "--frames",

@@ -21,7 +21,7 @@ import onnxruntime as ort
 from gatedepth import REPO_ROOT
 from gatedepth.dataset import Dataset
 from gatedepth.decoders import LsqDecoder
-from gatedepth.gates import default_gates
+from gatedepth.gates import GateConfig, default_gates
 from gatedepth.measurement import default_sensor
 from gatedepth.metrics import SIM_CLIP, aggregate, compute_metrics, format_table
 from gatedepth.model_runtime import FULL_SCALE_DN, normalise, pad_to_stride, sha256_of
@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from .datasets import read_ids
 from .export import export_onnx, load_generator
+from .networks import GENERATORS
 from .quantize import FrameReader, quantize_int8
 
 TEST_SPLITS = ("test_day", "test_night")
@@ -65,6 +66,27 @@ def build(work: Path, data: Path, name: str, tag: str, run: Path, dark: tuple[fl
     return {"fp32": fp32, "int8": int8}
 
 
+def score_frame(per: dict[str, list], slices: np.ndarray, ambient: np.ndarray | None, gt: np.ndarray,
+                gates: GateConfig, lsq: LsqDecoder, sessions: dict[str, ort.InferenceSession],
+                dark: tuple[float, ...], like_for_like: bool = False
+                ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Append the paper's metrics of least squares and of every network on one frame to ``per``;
+    with ``like_for_like`` also each network on the pixels least squares answers. Returns the
+    least-squares depth (0 where it gives none) and the networks' depths."""
+    d_lsq, valid = lsq.decode(slices, ambient, gates)
+    lsq_depth = np.where(valid, d_lsq, 0.0)
+    per["lsq"].append(compute_metrics(lsq_depth, gt, clip=SIM_CLIP))
+    x = normalise(slices, ambient, np.asarray(dark))
+    preds = {}
+    for k, s in sessions.items():
+        preds[k] = run_net(s, x)
+        per[k].append(compute_metrics(preds[k], gt, clip=SIM_CLIP))
+        if like_for_like:  # the same pixels least squares answers (its completeness)
+            per.setdefault(f"{k}@lsq_pixels", []).append(
+                compute_metrics(preds[k], np.where(valid, gt, 0.0), clip=SIM_CLIP))
+    return lsq_depth, preds
+
+
 def evaluate(data: Path, nets: dict[str, Path], dark: tuple[float, ...],
              max_frames: int) -> tuple[dict[str, dict[str, dict]], dict]:
     ds, gates = Dataset(data), default_gates()
@@ -80,19 +102,10 @@ def evaluate(data: Path, nets: dict[str, Path], dark: tuple[float, ...],
         per: dict[str, list] = {"lsq": [], **{k: [] for k in sessions}}
         for fid in tqdm(ids, desc=f"evaluate {split}"):
             slices, ambient, gt = ds.read_slices(fid), ds.read_ambient(fid), ds.read_dense(fid)
-            d_lsq, valid = lsq.decode(slices, ambient, gates)
-            per["lsq"].append(compute_metrics(np.where(valid, d_lsq, 0.0), gt, clip=SIM_CLIP))
-            x = normalise(slices, ambient, np.asarray(dark))
-            preds = {}
-            for k, s in sessions.items():
-                preds[k] = run_net(s, x)
-                per[k].append(compute_metrics(preds[k], gt, clip=SIM_CLIP))
-                # The same pixels least squares answers (its completeness), for a like-for-like row.
-                per.setdefault(f"{k}@lsq_pixels", []).append(
-                    compute_metrics(preds[k], np.where(valid, gt, 0.0), clip=SIM_CLIP))
+            lsq_depth, preds = score_frame(per, slices, ambient, gt, gates, lsq, sessions, dark,
+                                           like_for_like=True)
             if not example.get(split):
-                example[split] = {"id": fid, "slices": slices, "gt": gt, "lsq": np.where(valid, d_lsq, 0.0),
-                                  **preds}
+                example[split] = {"id": fid, "slices": slices, "gt": gt, "lsq": lsq_depth, **preds}
         results[split] = {k: aggregate(v) for k, v in per.items()}
     return results, example
 
@@ -109,11 +122,7 @@ def drive_metrics(nets: dict[str, Path], dark: tuple[float, ...], frames: int = 
     for i in tqdm(range(frames), desc="evaluate HIL drive"):
         scene = drive.scene_at(DRIVE_T0_S + i / DRIVE_FPS)
         z = render_frame_set(scene, gates, np.random.default_rng(i))
-        d, valid = lsq.decode(z[:3], z[3], gates)
-        per["lsq"].append(compute_metrics(np.where(valid, d, 0.0), scene.depth, clip=SIM_CLIP))
-        x = normalise(z[:3], z[3], np.asarray(dark))
-        for k, s in sessions.items():
-            per[k].append(compute_metrics(run_net(s, x), scene.depth, clip=SIM_CLIP))
+        score_frame(per, z[:3], z[3], scene.depth, gates, lsq, sessions, dark)
     return {k: aggregate(v) for k, v in per.items()}
 
 
@@ -250,7 +259,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             "calibration_id": profiles.calibration_id,
             "gates": gates.to_dict(),
             "dark_levels": list(dark),
-            "stride": stride_of(run_dir),
+            "stride": GENERATORS[v["arch"]].stride,
             "input": {"name": "slices", "shape": ["N", 3, "H", "W"], "dtype": "float32",
                       "preprocessing": "per slice (z_i - dark_i - (ambient - dark_ambient)) / 1023, ambient "
                                        "term only if an ambient exposure exists; clip [-0.1, 1]; pad H, W "
@@ -286,11 +295,6 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
         dst.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
         dst.with_suffix(".md").write_text(card_markdown(card, results, name))
         print(f"shipped {dst} ({len(data_bytes) / 1e6:.1f} MB, {tag})")
-
-
-def stride_of(run: Path) -> int:
-    gen, _ = load_generator(run / "generator.pt")
-    return int(gen.stride)
 
 
 FULL_STEPS = {"paper": (60000, 40000, 10000), "realtime": (60000, 40000, 10000)}

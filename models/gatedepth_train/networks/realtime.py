@@ -38,7 +38,7 @@ class RealtimeGenerator(nn.Module):
 
     stride = 16
 
-    def __init__(self, base: int = 16, in_ch: int = 3) -> None:
+    def __init__(self, base: int = 16) -> None:
         super().__init__()
         c4, c8, c16 = 2 * base, 3 * base, 4 * base
         self.feat_ch = c4

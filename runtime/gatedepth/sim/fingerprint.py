@@ -16,8 +16,8 @@ from gatedepth import HW_DIR
 _PKG = Path(__file__).resolve().parent.parent
 # Scene, shading, beam, noise, profiles, the calibration and the sequence plan (`gatedepth simulate`):
 # the inputs of every rendered pixel.
-SOURCES = (*sorted((_PKG / "sim").glob("*.py")), _PKG / "commands" / "simulate.py", _PKG / "measurement.py",
-           _PKG / "noise.py",
+SOURCES = (*sorted(p for p in (_PKG / "sim").glob("*.py") if p.name != "fingerprint.py"),
+           _PKG / "commands" / "simulate.py", _PKG / "measurement.py", _PKG / "noise.py",
            _PKG / "profiles.py", _PKG / "gates.py",
            *sorted(p for p in (HW_DIR / "profiles").glob("*") if p.suffix in (".json", ".txt", ".conf")))
 
@@ -26,8 +26,6 @@ def simulator_fingerprint() -> str:
     """sha256 (first 16 hex digits) over the simulator's sources, in a fixed order."""
     h = hashlib.sha256()
     for path in SOURCES:
-        if path.name == "fingerprint.py":
-            continue
         h.update(path.relative_to(path.parents[1]).as_posix().encode() + b"\0")
         h.update(path.read_bytes() if path.exists() else b"missing")
     return h.hexdigest()[:16]
