@@ -12,12 +12,21 @@ One implementation for the ECU (``gatedepth serve``) and the HIL rig's depth run
    (a decoder may implement ``decode_with_confidence(slices, ambient, gates) -> (depth, valid,
    confidence in [0, 1])``), times, model id and fallback reason in the depth ring;
 4. count it in :class:`gatedepth.depth_stats.DepthStats` (what DepthStatus reports on CAN).
+
+With ``lanes`` > 1, :meth:`DepthService.run` decodes that many frame sets at once, one per thread,
+each into its own copy buffer, and publishes them in the order they were read. On a few cores this
+beats one decode spread over all of them: onnxruntime gains little from a second intra-op thread on
+this network (its full-resolution element-wise steps run on one), while two single-threaded runs
+keep both cores busy. Latency grows by about one decode; throughput by 1.6x on 2 cores (``make bench``).
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,21 +106,41 @@ def decode(dec: Decoder, images: np.ndarray,
     return np.where(valid, depth, np.float32(0)).astype(np.float32, copy=False), valid, conf
 
 
+@dataclass
+class _Read:
+    """A frame set copied out of the ring, with the decoder chosen for it (a lane's input)."""
+
+    fs: FrameSet
+    gates: GateConfig
+    name: str
+    decoder: Decoder
+    fallback: str
+    skipped: int
+    read_mono_ns: int
+    read_s: float
+    t_read: float
+
+
 class DepthService:
     def __init__(self, reader: RingReader, chooser: DecoderChooser, writer: DepthRingWriter | None = None,
-                 stats: DepthStats | None = None, poll_s: float = 0.002) -> None:
+                 stats: DepthStats | None = None, poll_s: float = 0.002, lanes: int = 1) -> None:
+        """``lanes``: frame sets decoded at once by :meth:`run` (1 = one after the other; the decoder
+        must then be safe to call from several threads, as onnxruntime sessions and least squares are)."""
+        if lanes < 1:
+            raise ValueError(f"lanes must be >= 1, got {lanes}")
         self.reader, self.chooser, self.writer = reader, chooser, writer
         self.model_id = model_id_of(chooser)
         self.stats = stats if stats is not None else DepthStats(model_id=self.model_id)
         self.poll_s = poll_s
+        self.lanes = lanes
         self._buf = reader.new_copy_buffer()
         self._last: tuple[int, int] = (0, 0)  # (session, seq) of the last decoded frame set
         self.decoded = 0
 
-    def step(self, timeout_s: float = 0.5) -> Decoded | None:
-        """Decode and publish the newest frame set not yet decoded; None if none came in timeout_s."""
+    def _read(self, buf: np.ndarray, timeout_s: float) -> _Read | None:
+        """Copy the newest frame set not yet read into ``buf`` and choose its decoder."""
         t0 = time.perf_counter()
-        fs = self.reader.wait(timeout_s=timeout_s, poll_s=self.poll_s, copy=True, out=self._buf)
+        fs = self.reader.wait(timeout_s=timeout_s, poll_s=self.poll_s, copy=True, out=buf)
         if fs is None:
             return None
         read_ns = time.monotonic_ns()
@@ -123,30 +152,46 @@ class DepthService:
         name, dec = self.chooser.choose(gates)
         fallback = ("none" if name == "model"
                     else "no_model" if self.chooser.model is None else "gate_mismatch")
-        depth, valid, conf = decode(dec, fs.images, gates)
-        done_ns = time.monotonic_ns()
-        t_dec = time.perf_counter()
+        return _Read(fs, gates, name, dec, fallback, skipped, read_ns, t_read - t0, t_read)
+
+    def _publish(self, r: _Read, depth: np.ndarray, valid: np.ndarray, conf: np.ndarray | None,
+                 done_ns: int, decode_s: float) -> Decoded:
+        fs = r.fs
         depth_seq = 0
         if self.writer is not None:
             flags = ((D["GD_DEPTH_FLAG_SYNCED"] if fs.synced else 0)
                      | (D["GD_DEPTH_FLAG_LASER_ON"] if fs.laser_on else 0))
             meta = DepthMeta(frame_set_seq=fs.seq, frame_session=fs.session,
                              vehicle_time_ns=fs.vehicle_time_ns, exposure_mono_ns=int(fs.exposure_mono_ns[0]),
-                             last_exposure_mono_ns=int(fs.exposure_mono_ns[-1]), read_mono_ns=read_ns,
+                             last_exposure_mono_ns=int(fs.exposure_mono_ns[-1]), read_mono_ns=r.read_mono_ns,
                              done_mono_ns=done_ns, model_id=self.model_id, config_id=fs.config_id,
-                             fallback=FALLBACK_CODE[fallback], flags=flags)
+                             fallback=FALLBACK_CODE[r.fallback], flags=flags)
             depth_seq = self.writer.publish(depth, meta, conf)
-        result = Decoded(fs=fs, gates=gates, decoder=name, fallback=fallback, depth=depth, valid=valid,
-                         confidence=conf, skipped=skipped, torn_total=self.reader.torn, read_mono_ns=read_ns,
-                         done_mono_ns=done_ns, published_mono_ns=time.monotonic_ns(), read_s=t_read - t0,
-                         decode_s=t_dec - t_read, depth_seq=depth_seq)
-        self.stats.add(result.published_mono_ns, result.latency_ns, fallback)
+        result = Decoded(fs=fs, gates=r.gates, decoder=r.name, fallback=r.fallback, depth=depth, valid=valid,
+                         confidence=conf, skipped=r.skipped, torn_total=self.reader.torn,
+                         read_mono_ns=r.read_mono_ns, done_mono_ns=done_ns,
+                         published_mono_ns=time.monotonic_ns(), read_s=r.read_s, decode_s=decode_s,
+                         depth_seq=depth_seq)
+        self.stats.add(result.published_mono_ns, result.latency_ns, r.fallback)
         self.decoded += 1
         return result
 
+    def step(self, timeout_s: float = 0.5) -> Decoded | None:
+        """Decode and publish the newest frame set not yet decoded; None if none came in timeout_s."""
+        r = self._read(self._buf, timeout_s)
+        if r is None:
+            return None
+        depth, valid, conf = decode(r.decoder, r.fs.images, r.gates)
+        done_ns = time.monotonic_ns()
+        return self._publish(r, depth, valid, conf, done_ns, time.perf_counter() - r.t_read)
+
     def run(self, until: Callable[[], bool], on_result: Callable[[Decoded], None] | None = None,
             max_results: int = 0, timeout_s: float = 0.5) -> int:
-        """Step until ``until()`` or ``max_results`` decoded (0 = no limit); returns how many."""
+        """Step until ``until()`` or ``max_results`` decoded (0 = no limit); returns how many.
+        With several lanes the frame sets already read when ``until()`` turns true are still
+        decoded and published; ``on_result`` is called in publication order, from a lane's thread."""
+        if self.lanes > 1:
+            return self._run_lanes(until, on_result, max_results, timeout_s)
         done = 0
         while not until() and (max_results <= 0 or done < max_results):
             result = self.step(timeout_s)
@@ -156,3 +201,52 @@ class DepthService:
                 on_result(result)
             done += 1
         return done
+
+    def _run_lanes(self, until: Callable[[], bool], on_result: Callable[[Decoded], None] | None,
+                   max_results: int, timeout_s: float) -> int:
+        free: queue.Queue[np.ndarray] = queue.Queue()
+        free.put(self._buf)
+        for _ in range(self.lanes - 1):
+            free.put(self.reader.new_copy_buffer())
+        turn = threading.Condition()
+        state = {"next": 0, "published": 0}
+        failed: list[BaseException] = []
+
+        def lane(r: _Read, ticket: int, buf: np.ndarray) -> None:
+            out: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
+            try:
+                out = decode(r.decoder, r.fs.images, r.gates)
+            except BaseException as exc:  # reported by run(); the lanes after it must not wait forever
+                failed.append(exc)
+            done_ns, decode_s = time.monotonic_ns(), time.perf_counter() - r.t_read
+            with turn:
+                turn.wait_for(lambda: state["next"] == ticket)
+                try:
+                    if out is not None and not failed:
+                        result = self._publish(r, *out, done_ns, decode_s)
+                        state["published"] += 1
+                        if on_result is not None:
+                            on_result(result)
+                except BaseException as exc:
+                    failed.append(exc)
+                finally:
+                    state["next"] += 1
+                    turn.notify_all()
+                    free.put(buf)  # the result's images live in buf: reused only after on_result
+
+        read = 0
+        with ThreadPoolExecutor(max_workers=self.lanes, thread_name_prefix="depth-lane") as pool:
+            while not failed and not until() and (max_results <= 0 or read < max_results):
+                try:
+                    buf = free.get(timeout=timeout_s)
+                except queue.Empty:
+                    continue
+                r = self._read(buf, timeout_s)
+                if r is None:
+                    free.put(buf)
+                    continue
+                pool.submit(lane, r, read, buf)
+                read += 1
+        if failed:
+            raise failed[0]
+        return state["published"]

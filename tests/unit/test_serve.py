@@ -23,7 +23,7 @@ from gatedepth.can import depth_status
 from gatedepth.cli import main
 from gatedepth.decoders import LsqDecoder
 from gatedepth.depth_ring import D, DepthRingReader
-from gatedepth.depth_service import FALLBACK_CODE, shipped_model
+from gatedepth.depth_service import FALLBACK_CODE, Decoded, DepthService, shipped_model
 from gatedepth.gates import GateConfig, default_gates
 from gatedepth.ring import RingError, RingReader
 from gatedepth_rig.fake_camera import FakeCamera
@@ -106,7 +106,7 @@ def test_serve_publishes_the_models_depth_and_reports_on_can(built, tmp_path, ca
     stats = tmp_path / "stats.json"
     try:
         rc = main(["serve", "--ring", str(g.ring), "--depth-ring", str(dring), "--max-frames", "4",
-                   "--threads", "2", "--can-interface", "virtual", "--can-channel", channel,
+                   "--lanes", "2", "--threads", "1", "--can-interface", "virtual", "--can-channel", channel,
                    "--stats-json", str(stats), "--log-every", "0", "--require-model"])
         assert rc == 0
     finally:
@@ -117,9 +117,10 @@ def test_serve_publishes_the_models_depth_and_reports_on_can(built, tmp_path, ca
     err = capsys.readouterr().err
     decoder = ModelDecoder(model, threads=2)
     model_id = int(decoder.card.sha256[:8], 16)
-    assert f"model {decoder.card.name} id {model_id:08x}" in err
+    assert f"model {decoder.card.name} id {model_id:08x}, 2 lane(s) x 1 thread(s)" in err
     s = json.loads(stats.read_text())
     assert s["depth_frames"] == 4 and s["decoders"] == {"model": 4} and s["model_id"] == f"{model_id:08x}"
+    assert (s["lanes"], s["threads"]) == (2, 1)
 
     with DepthRingReader(dring) as r:
         assert r.last_seq() == 4
@@ -298,3 +299,93 @@ def test_a_decoders_confidence_goes_into_the_ring(built, tmp_path):
         code = 1 + np.rint((s1 % 254).astype(np.float32) / 253.0 * 253).astype(np.uint8)
         np.testing.assert_array_equal(f.confidence, np.where(valid & (s0 > 0), code, 0))
     reader.close()
+
+
+class UnevenDecoder:
+    """Least squares that takes 150 ms on odd frame sets and none on even ones: with two lanes the
+    even set read after an odd one is done first and must wait its turn to be published."""
+
+    def __init__(self, fail_on: int = -1) -> None:
+        self.lsq, self.fail_on = LsqDecoder(), fail_on
+        self.done_order: list[int] = []
+        self.lock = threading.Lock()
+
+    def decode(self, slices: np.ndarray, ambient: np.ndarray | None,
+               gates: GateConfig) -> tuple[np.ndarray, np.ndarray]:
+        n = int(slices[0, 0, 0]) // 4  # FakeCamera: image k of set n is 4n + k (mod 1024)
+        if 0 <= self.fail_on <= n:
+            raise ValueError(f"cannot decode frame set {n}")
+        time.sleep(0.15 if n % 2 else 0.0)
+        out = self.lsq.decode(slices, ambient, gates)
+        with self.lock:
+            self.done_order.append(n)
+        return out
+
+
+def lane_service(g: Gatedd, dec: UnevenDecoder, dring: Path | None) -> DepthService:
+    from gatedepth.decoders import DecoderChooser
+    from gatedepth.depth_ring import DepthRingWriter
+
+    chooser = DecoderChooser(None, "a test decoder", lsq=dec)
+    return DepthService(RingReader(g.ring), chooser, DepthRingWriter(dring) if dring else None, lanes=2)
+
+
+@pytest.mark.filterwarnings("ignore:config id 1. no INT8 model")
+def test_two_lanes_publish_in_the_order_the_frame_sets_were_read(built, tmp_path):
+    g = Gatedd(tmp_path)
+    dec = UnevenDecoder()
+    results: list[Decoded] = []
+    try:
+        service = lane_service(g, dec, tmp_path / "dring")
+        n = service.run(lambda: False, lambda r: results.append(r) or None, max_results=8, timeout_s=2.0)
+        service.reader.close()
+    finally:
+        g.stop()
+    assert n == 8 and service.decoded == 8
+    seqs = [r.fs.seq for r in results]
+    assert seqs == sorted(seqs) and len(set(seqs)) == 8
+    assert [r.depth_seq for r in results] == list(range(1, 9))
+    assert dec.done_order != sorted(dec.done_order)  # the lanes did overlap and finish out of order
+    for r in results:  # each published depth is its own frame set's, not the other lane's
+        images = camera_images(r.fs.seq)
+        want, valid = LsqDecoder().decode(images[:3], images[3], r.gates)
+        np.testing.assert_array_equal(r.depth, np.where(valid, want, 0.0).astype(np.float32))
+    with DepthRingReader(tmp_path / "dring") as reader:
+        f = reader.latest()
+        assert f is not None and f.seq == 8 and f.meta.frame_set_seq == seqs[-1]
+
+
+@pytest.mark.filterwarnings("ignore:config id 1. no INT8 model")
+def test_a_lane_that_fails_stops_the_service_with_its_error(built, tmp_path):
+    g = Gatedd(tmp_path)
+    published: list[int] = []
+    try:
+        reader = RingReader(g.ring)
+        first = reader.header()["last_seq"]
+        reader.close()
+        service = lane_service(g, UnevenDecoder(fail_on=first + 3), None)
+        with pytest.raises(ValueError, match="cannot decode frame set") as failure:
+            service.run(lambda: False, lambda r: published.append(r.fs.seq) or None, max_results=50,
+                        timeout_s=2.0)
+        service.reader.close()
+    finally:
+        g.stop()
+    failed_at = int(str(failure.value).split()[-1])
+    assert failed_at >= first + 3 and published == sorted(published)
+    assert published and max(published) < failed_at  # nothing after the failed set was published
+    assert len(published) < 50  # it stopped reading at the failure
+
+
+def test_lanes_and_threads_share_out_the_cpus():
+    from gatedepth.cli import CommandError
+    from gatedepth.commands.serve import MAX_AUTO_LANES, lanes_and_threads
+
+    assert lanes_and_threads(0, 0, cpus=2) == (2, 1)
+    assert lanes_and_threads(0, 0, cpus=1) == (1, 1)
+    assert lanes_and_threads(0, 0, cpus=8) == (MAX_AUTO_LANES, 8 // MAX_AUTO_LANES)
+    assert lanes_and_threads(1, 0, cpus=2) == (1, 2)
+    assert lanes_and_threads(3, 2, cpus=2) == (3, 2)  # given values are kept
+    with pytest.raises(CommandError, match="--lanes and --threads must be >= 0"):
+        lanes_and_threads(-1, 0)
+    with pytest.raises(ValueError, match="lanes must be >= 1"):
+        DepthService(None, None, lanes=0)  # type: ignore[arg-type]

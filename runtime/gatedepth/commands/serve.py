@@ -49,7 +49,11 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--require-model", action="store_true",
                         help="exit 1 if the model cannot be loaded (an updated slot must not pass its health "
                              "check on least squares)")
-    parser.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
+    parser.add_argument("--lanes", type=int, default=0,
+                        help="frame sets decoded at once, one per thread, published in order (default 0: "
+                             f"one per CPU this process may use, at most {MAX_AUTO_LANES})")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="onnxruntime threads per lane (default 0: the CPUs shared out over the lanes)")
     parser.add_argument("--can-interface", default="none",
                         help="python-can interface for DepthStatus (socketcan, slcan, virtual, ...; "
                              "none = no CAN)")
@@ -76,6 +80,26 @@ def register(parser: argparse.ArgumentParser) -> None:
                       help="most frames per second the view publishes (default 5)")
 
 
+MAX_AUTO_LANES = 4  # each lane holds a frame set copy and its own decode buffers
+
+
+def usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def lanes_and_threads(lanes: int, threads: int, cpus: int | None = None) -> tuple[int, int]:
+    """--lanes / --threads with their defaults resolved: a lane per usable CPU (at most
+    MAX_AUTO_LANES), and the CPUs shared out over the lanes for onnxruntime."""
+    if lanes < 0 or threads < 0:
+        raise CommandError(f"--lanes and --threads must be >= 0 (0 = automatic), got {lanes} and {threads}")
+    n = cpus if cpus is not None else usable_cpus()
+    lanes = lanes or max(1, min(n, MAX_AUTO_LANES))
+    return lanes, threads or max(1, n // lanes)
+
+
 def _open_bus(args: argparse.Namespace) -> can.BusABC | None:
     if args.can_interface == "none":
         return None
@@ -89,7 +113,7 @@ def _open_bus(args: argparse.Namespace) -> can.BusABC | None:
                            f"{exc}") from exc
 
 
-def _chooser(args: argparse.Namespace) -> DecoderChooser:
+def _chooser(args: argparse.Namespace, threads: int) -> DecoderChooser:
     from gatedepth.decoders import DecoderChooser
     from gatedepth.depth_service import shipped_model
 
@@ -100,7 +124,7 @@ def _chooser(args: argparse.Namespace) -> DecoderChooser:
     if args.model is not None and not args.model.exists() and args.require_model:
         raise CommandError(f"--model {args.model}: no such file")
     model = args.model if args.model is not None else shipped_model()
-    chooser = DecoderChooser.for_model_file(model, args.threads)
+    chooser = DecoderChooser.for_model_file(model, threads)
     if chooser.model is None and args.require_model:
         raise CommandError(f"cannot load the INT8 model ({chooser.why_no_model})")
     return chooser
@@ -175,7 +199,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
 
     start = time.monotonic()
     end = start + args.duration if args.duration > 0 else math.inf
-    chooser = _chooser(args)
+    lanes, threads = lanes_and_threads(args.lanes, args.threads)
+    chooser = _chooser(args, threads)
     if _view_wanted(args):  # a bad view option fails before anything is opened
         from gatedepth.foxglove_view import ViewError, preflight
 
@@ -199,7 +224,7 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
         writer.close()
         reader.close()
         raise
-    service = DepthService(reader, chooser, writer)
+    service = DepthService(reader, chooser, writer, lanes=lanes)
     sender = None
     if bus is not None:
         from gatedepth.can.status_sender import StatusSender
@@ -211,7 +236,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
     can_text = f", DepthStatus on {args.can_interface}:{args.can_channel}" if bus is not None else ""
     view_text = f", {view.describe()}" if view is not None else ""
     print(f"serve: pid {os.getpid()}, frame ring {reader.path}, depth ring {writer.path} "
-          f"(session {writer.session:016x}), decoder: {decoder}{can_text}{view_text}", file=sys.stderr,
+          f"(session {writer.session:016x}), decoder: {decoder}, {lanes} lane(s) x {threads} thread(s)"
+          f"{can_text}{view_text}", file=sys.stderr,
           flush=True)
     log = _Log(service, args.log_every)
     try:
@@ -229,7 +255,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
 
             lat = np.asarray(log.latency_ms)
             args.stats_json.write_text(json.dumps({
-                "depth_frames": service.decoded, "seconds": wall, "skipped": log.skipped,
+                "depth_frames": service.decoded, "seconds": wall, "lanes": lanes, "threads": threads,
+                "skipped": log.skipped,
                 "torn_total": reader.torn, "decoders": log.decoders, "model_id": f"{service.model_id:08x}",
                 "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
                 "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,

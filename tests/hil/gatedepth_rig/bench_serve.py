@@ -1,12 +1,13 @@
 """`gatedepth serve` end to end on this host, 1280x720: gatedd in host mode at its 120 Hz sensor rate
 (30 frame sets/s) with the rig's fake camera (fake_camera, constant images: the INT8
-network's cost does not depend on the pixels), `gatedepth serve` with the real-time INT8 model and
-2 onnxruntime threads as its own process. Figures: depth frames decoded per second beside the 30
-frame sets/s gatedd publishes, exposure -> depth-in-ring latency p50/p99 (start of the set's last
-exposure to the depth frame's publication, one CLOCK_MONOTONIC), the service's CPU (% of one core)
-and memory (RSS); beside them the model's decode alone (same frames, threads and machine, just
-before), i.e. what the service adds. The machine's load average is reported with them: other jobs
-share the cores.
+network's cost does not depend on the pixels), `gatedepth serve` with the real-time INT8 model as its
+own process, run twice side by side: one lane with 2 onnxruntime threads (one decode at a time over
+both cores), then the service's default (a lane per core, one thread each, published in order).
+Figures for each: depth frames decoded per second beside the 30 frame sets/s gatedd publishes,
+exposure -> depth-in-ring latency p50/p99 (start of the set's last exposure to the depth frame's
+publication, one CLOCK_MONOTONIC), the service's CPU (% of one core) and memory (RSS); beside them
+the model's decode alone (same frames and machine, just before), and the ratio of the two rates.
+The machine's load average is reported with them: other jobs share the cores.
 
     python -m gatedepth_rig.bench_serve --out out/bench   # writes OUT/depth_service.json
 """
@@ -43,13 +44,13 @@ def _status_kb(pid: int, key: str) -> int:
     return 0
 
 
-def decode_only_ms(model: Path, n: int = 10) -> float:
-    """Median wall time of ModelDecoder.decode on one fake-camera frame set, 2 threads."""
+def decode_only_ms(model: Path, n: int = 10, threads: int = 2) -> float:
+    """Median wall time of ModelDecoder.decode on one fake-camera frame set."""
     import numpy as np
     from gatedepth.gates import default_gates
     from gatedepth.model_runtime import ModelDecoder
 
-    dec = ModelDecoder(model, threads=2)
+    dec = ModelDecoder(model, threads=threads)
     images = np.stack([np.full((720, 1280), 300 + k, np.uint16) for k in range(4)])
     gates = default_gates()
     dec.decode(images[:3], images[3], gates)
@@ -62,19 +63,46 @@ def decode_only_ms(model: Path, n: int = 10) -> float:
 
 
 def run(out_dir: Path, seconds: float = SECONDS) -> dict:
+    """Both configurations, one after the other on the same machine, and the ratio of their rates."""
+    from gatedepth.commands.serve import lanes_and_threads
     from gatedepth.depth_service import shipped_model
-    from gatedepth.ring import RingError, RingReader
-
-    from gatedepth_rig.fake_camera import FakeCamera
 
     model = shipped_model()
     if not GATEDD.exists() or model is None:
         why = f"{GATEDD} not built (make firmware)" if not GATEDD.exists() else "no shipped INT8 model"
         print(f"depth service bench skipped: {why}")
         return {"skipped": why}
+    configs = {"one_lane_2_threads": (1, 2), "default": lanes_and_threads(0, 0)}
+    results = {k: serve_once(model, out_dir / k, lanes, threads, seconds)
+               for k, (lanes, threads) in configs.items()}
+    one, dflt = results["one_lane_2_threads"], results["default"]
+    ratio = dflt["depth_frames_per_s"] / one["depth_frames_per_s"] if one["depth_frames_per_s"] else 0.0
+    print(f"depth service end to end, 1280x720, real-time INT8, {seconds:.0f} s each, {os.cpu_count()} CPUs")
+    rows = [("lanes x onnxruntime threads", lambda r: f"{r['lanes']} x {r['threads']}"),
+            ("frame sets/s published by gatedd", lambda r: f"{r['frame_sets_published_per_s']:.1f}"),
+            ("depth frames/s decoded and published", lambda r: f"{r['depth_frames_per_s']:.1f}"),
+            ("model decode alone, ms (one lane)", lambda r: f"{r['decode_only_ms']:.0f}"),
+            ("exposure -> depth-in-ring p50 / p99 ms",
+             lambda r: f"{r['latency_ms_p50']:.0f} / {r['latency_ms_p99']:.0f}"),
+            ("service CPU, % of one core", lambda r: f"{r['cpu_percent_of_one_core']:.0f}"),
+            ("service RSS mean / peak MB", lambda r: f"{r['rss_mb_mean'] or 0:.0f} / {r['rss_mb_peak']:.0f}"),
+            ("load average start -> end",
+             lambda r: "{:.1f} -> {:.1f}".format(*r["loadavg_1min_start_end"]))]
+    print(f"  {'':<40} {'1 lane, 2 threads':>18} {'default':>18}")
+    for label, cell in rows:
+        print(f"  {label:<40} {cell(one):>18} {cell(dflt):>18}")
+    print(f"  {'depth frames/s, default / one lane':<40} {ratio:>37.2f}x")
+    return {**results, "default_over_one_lane": ratio}
+
+
+def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: float) -> dict:
+    from gatedepth.ring import RingError, RingReader
+
+    from gatedepth_rig.fake_camera import FakeCamera
+
     out_dir.mkdir(parents=True, exist_ok=True)
     load_decode = os.getloadavg()[0]
-    decode_ms = decode_only_ms(model)
+    decode_ms = decode_only_ms(model, threads=threads)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         cam = FakeCamera(tmp, name="gd-bench-serve")
@@ -85,8 +113,9 @@ def run(out_dir: Path, seconds: float = SECONDS) -> dict:
         serve = None
         try:
             cmd = [sys.executable, "-m", "gatedepth", "serve", "--ring", str(ring), "--depth-ring",
-                   str(tmp / "dring"), "--model", str(model), "--threads", "2", "--duration",
-                   str(WARMUP_S + seconds), "--log-every", "0", "--stats-json", str(stats)]
+                   str(tmp / "dring"), "--model", str(model), "--lanes", str(lanes), "--threads",
+                   str(threads), "--duration", str(WARMUP_S + seconds), "--log-every", "0",
+                   "--stats-json", str(stats)]
             serve = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
             time.sleep(WARMUP_S)  # model load, first frame sets
             reader = None
@@ -125,7 +154,7 @@ def run(out_dir: Path, seconds: float = SECONDS) -> dict:
     lat = np.asarray([x for x, t in zip(s["latency_ms"], s["published_mono_ns"], strict=True)
                       if t0_ns <= t <= t1_ns])  # the measured interval only, not the warm-up
     result = {
-        "resolution": "1280x720", "threads": 2, "model": model.name, "seconds": wall,
+        "resolution": "1280x720", "lanes": lanes, "threads": threads, "model": model.name, "seconds": wall,
         "frame_sets_published_per_s": (n1 - n0) / wall,
         "depth_frames_per_s": len(lat) / wall if wall > 0 else 0.0,
         "depth_frames_total": s["depth_frames"], "frame_sets_skipped": s["skipped"],
@@ -137,17 +166,6 @@ def run(out_dir: Path, seconds: float = SECONDS) -> dict:
         "decode_only_ms": decode_ms, "decode_only_per_s": 1e3 / decode_ms,
         "decode_only_loadavg_1min": round(load_decode, 2),
     }
-    print(f"depth service end to end, {result['resolution']}, real-time INT8, 2 threads, "
-          f"{wall:.0f} s (load average {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} CPUs)")
-    print(f"  {'frame sets/s published by gatedd':<40} {result['frame_sets_published_per_s']:8.1f}")
-    print(f"  {'depth frames/s decoded and published':<40} {result['depth_frames_per_s']:8.1f}")
-    print(f"  {'model decode alone, frames/s (ms)':<40} {result['decode_only_per_s']:8.1f} "
-          f"({decode_ms:.0f} ms, load average {load_decode:.1f})")
-    print(f"  {'exposure -> depth-in-ring p50 / p99 ms':<40} {result['latency_ms_p50']:8.1f} / "
-          f"{result['latency_ms_p99']:.1f}")
-    print(f"  {'service CPU, % of one core':<40} {result['cpu_percent_of_one_core']:8.1f}")
-    print(f"  {'service RSS mean / peak MB':<40} {result['rss_mb_mean'] or 0:8.0f} / "
-          f"{result['rss_mb_peak']:.0f}")
     return result
 
 
