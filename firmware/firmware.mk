@@ -82,10 +82,15 @@ endef
 
 # libgdseqlock.so: the rings' seqlock (seqlock.c) as a shared library for the Python runtime, which
 # loads it with ctypes (gatedepth.seqlock) so its ring reads have acquire/release ordering on aarch64.
+# libgdinput.so: the network's input transform on raw frames (gated_input.c, gatedepth.gated_input).
+# -O3 because only there does GCC vectorise its arithmetic passes (1280x720: 2.8 ms against 7.2 ms).
 define fw_shlib
 $(FW_BUILD)/$(1)/libgdseqlock.so: $(FW_DIR)/src/seqlock.c $(FW_DIR)/include/gatedepth/seqlock.h
 	@mkdir -p $$(@D)
 	$(2) $(FW_WARN) $(3) -fPIC -shared -I$(FW_DIR)/include $$< -o $$@
+$(FW_BUILD)/$(1)/libgdinput.so: $(FW_DIR)/src/gated_input.c $(FW_DIR)/include/gatedepth/gated_input.h
+	@mkdir -p $$(@D)
+	$(2) $(FW_WARN) $(3) -O3 -fPIC -shared -I$(FW_DIR)/include $$< -o $$@ -lm
 endef
 
 FW_OPT := -O2 -g -fno-strict-aliasing
@@ -120,11 +125,12 @@ FW_TEST_FLAVOURS := $(FW_A) $(FW_S) $(if $(filter aarch64,$(FW_HOST_ARCH)),,aarc
 .PHONY: firmware firmware-all test-firmware test-firmware-unit cppcheck-firmware fuzz-firmware-bounded \
 	bench-firmware fuzz ring-writer ring-tools ring-tools-aarch64
 
-firmware: setup $(FW_BUILD)/$(ARCH)/gatedd $(FW_BUILD)/$(ARCH)/libgdseqlock.so ## build gatedd (+ libgdseqlock.so) for the host (ARCH=aarch64 to cross-compile)
-	@echo "firmware: $(FW_BUILD)/$(ARCH)/gatedd $(FW_BUILD)/$(ARCH)/libgdseqlock.so"
+firmware: setup $(FW_BUILD)/$(ARCH)/gatedd $(FW_BUILD)/$(ARCH)/libgdseqlock.so $(FW_BUILD)/$(ARCH)/libgdinput.so ## build gatedd (+ the runtime's libgdseqlock.so, libgdinput.so) for the host (ARCH=aarch64 to cross-compile)
+	@echo "firmware: $(FW_BUILD)/$(ARCH)/gatedd $(FW_BUILD)/$(ARCH)/libgdseqlock.so $(FW_BUILD)/$(ARCH)/libgdinput.so"
 
 firmware-all: setup $(foreach f,$(FW_TEST_FLAVOURS),$(FW_BUILD)/$(f)/gatedd $(FW_$(f)_TESTS) $(FW_$(f)_TOOLS)) \
-	$(FW_BUILD)/$(FW_A)/libgdseqlock.so $(if $(filter aarch64,$(FW_HOST_ARCH)),,$(FW_BUILD)/aarch64/libgdseqlock.so)
+	$(FW_BUILD)/$(FW_A)/libgdseqlock.so $(if $(filter aarch64,$(FW_HOST_ARCH)),,$(FW_BUILD)/aarch64/libgdseqlock.so) \
+	$(FW_BUILD)/$(FW_A)/libgdinput.so $(if $(filter aarch64,$(FW_HOST_ARCH)),,$(FW_BUILD)/aarch64/libgdinput.so)
 
 # The ring test-vector writer the Python ring tests run (prints nothing; builds quietly).
 ring-writer: $(FW_BUILD)/$(FW_A)/tests/ring_writer

@@ -17,7 +17,16 @@ import numpy as np
 
 from gatedepth import MODELS_DIR
 from gatedepth.card_file import card_path_for, sha256_of
+from gatedepth.gated_input import (
+    INPUT_NAME,
+    LIB_NAME,
+    GatedInputError,
+    NativeInput,
+    find_library,
+    split_model,
+)
 from gatedepth.gates import GateConfig
+from gatedepth.graph_layout import LayoutError, upsampling_in_nhwc
 from gatedepth.range_prior import RANGE_PRIOR, RangePrior, RangePriorError
 
 FULL_SCALE_DN = 1023.0
@@ -107,6 +116,18 @@ class ModelCard:
             raise ModelIntegrityError(f"{path}: not a valid model card ({exc!r})") from exc
 
 
+def check_frame_sets(dark_levels: tuple[float, ...],
+                     shape: tuple[int, int] = PROBE_SHAPE) -> list[np.ndarray]:
+    """(4, H, W) uint16 frame sets on which a faster path must equal the full graph: the probe, and
+    random levels from 0 to full scale in each slice and the ambient exposure (some all dark, some
+    all saturated)."""
+    rng = np.random.default_rng(20261223)
+    levels = rng.integers(0, 1024, size=(4, *shape))
+    levels[:, :4] = 0  # all dark: the ratios' 0 / 0
+    levels[:, 4:8] = 1023
+    return [probe_frame_set(dark_levels, shape), levels.astype(np.uint16)]
+
+
 class ModelSelfTestError(ModelError):
     """The model loads but does not produce valid depth on the probe frame set."""
 
@@ -162,7 +183,62 @@ class ModelDecoder:
         except Exception as exc:  # onnxruntime raises its own exception types
             raise ModelIntegrityError(f"{self.model_path}: onnxruntime cannot load it ({exc})") from exc
         self.input_name = self.session.get_inputs()[0].name
+        self.native_input, self._fast, self.graph_note = self._fast_graph(data, opts, ort)
         self.range_prior, self.range_prior_note = self._range_prior(range_prior)
+
+    def _fast_graph(self, data: bytes, opts: object,
+                    ort: object) -> tuple[NativeInput | None, object | None, str]:
+        """The faster equivalent of the graph, where its depth equals the graph's bit for bit on the
+        check frame sets: the input transform in C (:mod:`gatedepth.gated_input`, where the library
+        is found) and the upsampling in NHWC (:mod:`gatedepth.graph_layout`). Returns (the C input
+        or None, the session or None, what runs and why)."""
+        native, graph, done, why_not = None, data, [], []
+        lib = find_library()
+        if lib is None:
+            why_not.append(f"{LIB_NAME} not found")
+        else:
+            try:
+                tables, graph = split_model(data, opts)
+                native = NativeInput(tables, self.card.dark_levels, lib)
+                done.append(f"input transform in {lib}")
+            except GatedInputError as exc:
+                why_not.append(str(exc))
+            except Exception as exc:  # onnx / onnxruntime raise their own types
+                why_not.append(f"input transform not separable ({exc})")
+        try:
+            graph = upsampling_in_nhwc(graph)
+            done.append("upsampling in NHWC")
+        except LayoutError as exc:
+            why_not.append(str(exc))
+        except Exception as exc:  # onnx raises its own types
+            why_not.append(f"upsampling not rewritten ({exc})")
+        if not done:
+            return None, None, "the graph as shipped (" + "; ".join(why_not) + ")"
+        try:
+            fast = ort.InferenceSession(graph, sess_options=opts,  # type: ignore[attr-defined]
+                                        providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own types
+            return None, None, f"the graph as shipped (the faster one does not load: {exc})"
+        for images in check_frame_sets(self.card.dark_levels):
+            for ambient in (images[3], None):
+                full = self.run_network(self.preprocess(images[:3], ambient))
+                same = self._run_fast(fast, native, images[:3], ambient)
+                if not np.array_equal(full, same, equal_nan=True):
+                    return None, None, ("the graph as shipped (" + ", ".join(done)
+                                        + " differs from it on a check frame set)")
+        return native, fast, ", ".join(done) + " (equal to the graph's on the check frame sets)"
+
+    def _run_fast(self, session: object, native: NativeInput | None, slices: np.ndarray,
+                  ambient: np.ndarray | None) -> np.ndarray:
+        if native is None:
+            x = self.preprocess(slices, ambient)
+        else:  # (1, H', W', 4) uint8, padded like preprocess() (edge; the transform is per pixel)
+            x = native(slices, ambient)
+            h, w = x.shape[:2]
+            ph, pw = (-h) % self.stride, (-w) % self.stride
+            x = (np.pad(x, [(0, ph), (0, pw), (0, 0)], mode="edge") if ph or pw else x)[None]
+        name = INPUT_NAME if native is not None else self.input_name
+        return session.run(None, {name: x})[0]  # type: ignore[attr-defined]
 
     def _range_prior(self, prior: RangePrior | Path | None) -> tuple[RangePrior | None, str]:
         if prior is None:
@@ -217,6 +293,13 @@ class ModelDecoder:
         """Raw network call on preprocessed input (N,3,H',W') -> depth metres (N,1,H',W')."""
         return self.session.run(None, {self.input_name: x})[0]
 
+    def network_depth(self, slices: np.ndarray, ambient: np.ndarray | None) -> np.ndarray:
+        """(3,H,W) uint16 (+ ambient) -> depth metres (1,1,H',W'): through the faster equivalent
+        graph where it was found equal at load (``graph_note``), else the graph as shipped."""
+        if self._fast is None:
+            return self.run_network(self.preprocess(slices, ambient))
+        return self._run_fast(self._fast, self.native_input, slices, ambient)
+
     def self_test(self) -> None:
         """Decode the probe frame set once; ModelSelfTestError unless every pixel gets a finite depth
         within the card's range and the slice-0 side reads nearer than the slice-2 side. A file can
@@ -224,7 +307,7 @@ class ModelDecoder:
         diverged or wrongly exported network): a service must not report it ready."""
         probe = probe_frame_set(self.card.dark_levels)
         try:
-            out = np.asarray(self.run_network(self.preprocess(probe[:3], probe[3])))
+            out = np.asarray(self.network_depth(probe[:3], probe[3]))
         except Exception as exc:  # onnxruntime raises its own exception types
             raise ModelSelfTestError(f"{self.model_path}: fails on the probe frame set ({exc})") from exc
         h, w = probe.shape[1:]
@@ -249,7 +332,7 @@ class ModelDecoder:
         """Depth (H,W) float32 metres and validity (H,W) bool; GateMismatchError if not bound to ``gates``."""
         self.check(gates)
         h, w = np.asarray(slices).shape[1:]
-        out = self.run_network(self.preprocess(slices, ambient))
+        out = self.network_depth(slices, ambient)
         depth = np.ascontiguousarray(out[0, 0, :h, :w], dtype=np.float32)  # a view when nothing was padded
         np.clip(depth, self.card.min_depth_m, self.card.max_depth_m, out=depth)  # the output is ours
         valid = np.isfinite(depth)

@@ -30,7 +30,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from gatedepth import REPO_ROOT
+from gatedepth import native
 
 LIB_NAME = "libgdseqlock.so"
 ENV = "GATEDEPTH_SEQLOCK_LIB"
@@ -75,10 +75,7 @@ class Seqlock(Protocol):
 
 
 def library_candidates() -> list[Path]:
-    env = os.environ.get(ENV)
-    if env:
-        return [] if env == "python" else [Path(env)]
-    return [REPO_ROOT / "lib" / LIB_NAME, REPO_ROOT / "build" / "firmware" / platform.machine() / LIB_NAME]
+    return native.library_candidates(LIB_NAME, ENV)
 
 
 @lru_cache(maxsize=4)
@@ -96,7 +93,7 @@ def _load_library(path: Path) -> ctypes.CDLL:
 
 
 def find_library() -> Path | None:
-    return next((p for p in library_candidates() if p.is_file()), None)
+    return native.find_library(LIB_NAME, ENV)
 
 
 class CSeqlock:

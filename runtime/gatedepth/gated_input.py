@@ -1,0 +1,259 @@
+"""The generator's fixed input transform in C, read off the shipped model's own graph.
+
+Both shipped networks start with a parameter-free transform (training's ``GatedInput``): slice
+ratios and a log total level, quantised to 8 bit in front of the first convolution. In the INT8
+graph that is a dozen full-resolution onnxruntime steps, about 10 ms of a 1280x720 frame on one
+core, after the runtime's own normalisation pass. ``libgdinput.so`` (``firmware/src/gated_input.c``)
+does normalisation and transform in one pass on the raw frames.
+
+Nothing is re-implemented from the training code: :func:`split_model` finds the transform in the
+model's graph, reads its two per-pixel quantisations (the sum, the ratios) and tabulates every
+later step by running the graph's own nodes on all 256 quantised values (the log level and the
+ratios' divisor depend on the quantised sum alone, the concatenation's requantisation on one
+quantised value alone). What remains of the graph is a model whose input is the first
+convolution's uint8 tensor. :class:`gatedepth.model_runtime.ModelDecoder` uses the pair only where
+it gives the full graph's depth bit for bit on its check frames, and the full graph otherwise.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import os
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from gatedepth import native
+
+LIB_NAME = "libgdinput.so"
+ENV = "GATEDEPTH_INPUT_LIB"
+LEVELS = 1024  # GD_INPUT_LEVELS: normalised slice values with whole-number dark levels
+INPUT_NAME = "gated_u8"  # the cut model's input: (N, H, W, 4) uint8, the first convolution's tensor
+
+
+class GatedInputError(RuntimeError):
+    """The model's graph does not hold the transform this code knows, or the library is unusable."""
+
+
+class _Tables(ctypes.Structure):
+    """Mirror of ``struct gd_input_tables`` (gated_input.h); its size is checked against the C one."""
+
+    _fields_ = [("sum_scale", ctypes.c_float), ("sum_zero", ctypes.c_int32),
+                ("ratio_scale", ctypes.c_float), ("ratio_zero", ctypes.c_int32),
+                ("ratio_nan", ctypes.c_int32), ("divisor", ctypes.c_float * 256),
+                ("ratio_out", ctypes.c_uint8 * 256), ("level_out", ctypes.c_uint8 * 256)]
+
+
+@dataclass(frozen=True)
+class InputTables:
+    sum_scale: float
+    sum_zero: int
+    ratio_scale: float
+    ratio_zero: int
+    ratio_nan: int
+    divisor: np.ndarray  # (256,) float32, by quantised sum
+    ratio_out: np.ndarray  # (256,) uint8, quantised ratio -> output channels 0..2
+    level_out: np.ndarray  # (256,) uint8, quantised sum -> output channel 3
+
+    def as_struct(self) -> _Tables:
+        t = _Tables(sum_scale=self.sum_scale, sum_zero=self.sum_zero, ratio_scale=self.ratio_scale,
+                    ratio_zero=self.ratio_zero, ratio_nan=self.ratio_nan)
+        ctypes.memmove(t.divisor, np.ascontiguousarray(self.divisor, np.float32).ctypes.data, 256 * 4)
+        ctypes.memmove(t.ratio_out, np.ascontiguousarray(self.ratio_out, np.uint8).ctypes.data, 256)
+        ctypes.memmove(t.level_out, np.ascontiguousarray(self.level_out, np.uint8).ctypes.data, 256)
+        return t
+
+
+def find_library() -> Path | None:
+    return native.find_library(LIB_NAME, ENV)
+
+
+@lru_cache(maxsize=4)
+def _load_library(path: Path) -> ctypes.CDLL:
+    try:
+        lib = ctypes.CDLL(str(path), use_errno=True)
+        lib.gd_gated_input_tables_size.argtypes, lib.gd_gated_input_tables_size.restype = [], ctypes.c_size_t
+        vp = ctypes.c_void_p
+        lib.gd_gated_input.argtypes = [vp, vp, ctypes.c_size_t, vp, vp, vp, vp]
+        lib.gd_gated_input.restype = ctypes.c_int
+        lib.gd_gated_input_ratio_table.argtypes, lib.gd_gated_input_ratio_table.restype = [vp, vp], None
+    except (OSError, AttributeError) as exc:
+        raise GatedInputError(f"{path}: not a usable {LIB_NAME} ({exc})") from exc
+    size = lib.gd_gated_input_tables_size()
+    if size != ctypes.sizeof(_Tables):
+        raise GatedInputError(f"{path}: struct gd_input_tables is {size} bytes, the runtime's mirror "
+                              f"{ctypes.sizeof(_Tables)}: library and runtime are from different versions")
+    return lib
+
+
+class NativeInput:
+    """Raw (3, H, W) uint16 slices (+ ambient) -> (H, W, 4) uint8, the cut model's input."""
+
+    def __init__(self, tables: InputTables, dark_levels: tuple[float, ...], lib_path: Path) -> None:
+        self.lib = _load_library(lib_path)
+        self.lib_path = lib_path
+        self._tables = tables.as_struct()  # kept alive: the C code reads it on every call
+        d = [float(x) for x in dark_levels]
+        if len(d) not in (3, 4):
+            raise GatedInputError(f"dark_levels must hold 3 or 4 values, got {len(d)}")
+        self._dark = np.asarray(d if len(d) == 4 else d + [d[0]], dtype=np.float32)  # as normalise() does
+        self._ratio_table = None  # whole-number dark levels (the camera's): ratios by table lookup
+        if all(float(x).is_integer() and abs(x) < 65536 for x in self._dark):
+            self._ratio_table = np.empty(256 * LEVELS, dtype=np.uint8)
+            self.lib.gd_gated_input_ratio_table(ctypes.addressof(self._tables), self._ratio_table.ctypes.data)
+
+    def __call__(self, slices: np.ndarray, ambient: np.ndarray | None) -> np.ndarray:
+        s = np.ascontiguousarray(slices, dtype=np.uint16)
+        if s.ndim != 3 or s.shape[0] != 3:
+            raise ValueError(f"slices must be (3, H, W), got shape {s.shape}")
+        a = None
+        if ambient is not None:
+            a = np.ascontiguousarray(ambient, dtype=np.uint16)
+            if a.shape != s.shape[1:]:
+                raise ValueError(f"ambient must be {s.shape[1:]} like the slices, got {a.shape}")
+        out = np.empty((*s.shape[1:], 4), dtype=np.uint8)
+        rc = self.lib.gd_gated_input(s.ctypes.data, a.ctypes.data if a is not None else None,
+                                     s.shape[1] * s.shape[2], self._dark.ctypes.data,
+                                     ctypes.addressof(self._tables),
+                                     self._ratio_table.ctypes.data if self._ratio_table is not None else None,
+                                     out.ctypes.data)
+        if rc != 0:
+            err = ctypes.get_errno()
+            why = (" (no pixels, a scale that is not positive, or dark levels not whole numbers with the "
+                   "ratio table)") if err == errno.EINVAL else ""
+            raise GatedInputError(f"gd_gated_input: {os.strerror(err) if err else 'failed'}{why}")
+        return out
+
+
+def _nodes_for(graph, outputs: list[str], stop: set[str]) -> list:  # noqa: ANN001 (onnx types)
+    """The graph's nodes needed for ``outputs`` when the tensors in ``stop`` are given, in graph order."""
+    producer = {o: n for n in graph.node for o in n.output}
+    need: set[int] = set()
+    stack, seen = list(outputs), set()
+    while stack:
+        t = stack.pop()
+        if t in stop or t in seen:
+            continue
+        seen.add(t)
+        node = producer.get(t)
+        if node is not None and id(node) not in need:
+            need.add(id(node))
+            stack.extend(node.input)
+    return [n for n in graph.node if id(n) in need]
+
+
+def _model_of(model, nodes: list, inputs: list, outputs: list, extra: list | None = None) -> bytes:  # noqa: ANN001
+    """A model of ``nodes`` with the initializers of ``model`` they read (and ``extra`` ones)."""
+    import onnx
+    from onnx import helper
+
+    read = {i for n in nodes for i in n.input}
+    graph = helper.make_graph(nodes, "part", inputs, outputs,
+                              [t for t in model.graph.initializer if t.name in read] + (extra or []))
+    part = helper.make_model(graph, opset_imports=list(model.opset_import), ir_version=model.ir_version)
+    onnx.checker.check_model(part)
+    return part.SerializeToString()
+
+
+def split_model(model_bytes: bytes, session_options: object = None) -> tuple[InputTables, bytes]:
+    """The tables of the model's input transform and the rest of its graph (input ``gated_u8``,
+    (N, H, W, 4) uint8, transposed to the graph's NCHW by its first node, which onnxruntime cancels
+    against its own transpose in front of the NHWC int8 convolution); GatedInputError if the graph
+    does not start with that transform."""
+    import onnx
+    import onnxruntime as ort
+    from onnx import TensorProto, helper, numpy_helper
+
+    model = onnx.load_from_string(model_bytes)
+    g = model.graph
+    init = {t.name: numpy_helper.to_array(t) for t in g.initializer}
+    consumers: dict[str, list] = {}
+    for n in g.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+
+    def only(tensor: str, op: str) -> onnx.NodeProto:
+        found = [n for n in consumers.get(tensor, []) if n.op_type == op]
+        if len(found) != 1:
+            raise GatedInputError(f"input transform not found: {len(found)} {op} nodes read {tensor!r}")
+        return found[0]
+
+    def scalar(name: str) -> float:
+        if name not in init or init[name].size != 1:
+            raise GatedInputError(f"input transform not found: {name!r} is not a constant scalar")
+        return float(init[name].reshape(()))
+
+    if len(g.input) != 1:
+        raise GatedInputError(f"the model has {len(g.input)} inputs, the transform needs one")
+    x = g.input[0].name
+    clip = only(x, "Clip")
+    if len(clip.input) < 2 or scalar(clip.input[1]) != 0.0 or (len(clip.input) > 2 and clip.input[2]):
+        raise GatedInputError("input transform not found: the first Clip is not max(x, 0)")
+    reduce = only(clip.output[0], "ReduceSum")
+    axes = init.get(reduce.input[1]) if len(reduce.input) > 1 else None
+    keep = next((a.i for a in reduce.attribute if a.name == "keepdims"), 1)
+    if axes is None or axes.tolist() != [1] or keep != 1:
+        raise GatedInputError("input transform not found: the sum is not over the slices")
+    q_sum = only(reduce.output[0], "QuantizeLinear")
+    div = only(clip.output[0], "Div")
+    if div.input[0] != clip.output[0]:
+        raise GatedInputError("input transform not found: the ratios do not divide the slices")
+    q_ratio = only(div.output[0], "QuantizeLinear")
+    # the stem's input: the quantised concatenation, read by one DequantizeLinear into a Conv
+    concat = only(only(q_ratio.output[0], "DequantizeLinear").output[0], "Concat")
+    q_cat = only(concat.output[0], "QuantizeLinear")
+    cat = q_cat.output[0]
+    if not consumers.get(cat) or any(n.op_type != "DequantizeLinear" for n in consumers[cat]):
+        raise GatedInputError("input transform not found: the concatenation does not feed the network")
+    sum_t, ratio_t, div_t = q_sum.output[0], q_ratio.output[0], div.input[1]
+
+    def zero_point(q: onnx.NodeProto) -> int:
+        if len(q.input) < 3 or not q.input[2]:
+            return 0
+        if q.input[2] not in init or init[q.input[2]].dtype != np.uint8 or init[q.input[2]].size != 1:
+            raise GatedInputError(f"input transform not found: {q.output[0]!r} is not quantised to uint8")
+        return int(init[q.input[2]].reshape(()))
+
+    u8 = TensorProto.UINT8
+    part_nodes = _nodes_for(g, [cat, div_t], {sum_t, ratio_t})
+    if any(x in n.input for n in part_nodes):
+        raise GatedInputError("input transform not found: its later steps read the raw input directly")
+    part = _model_of(model, part_nodes,
+                     [helper.make_tensor_value_info(sum_t, u8, ["N", 1, "H", "W"]),
+                      helper.make_tensor_value_info(ratio_t, u8, ["N", 3, "H", "W"])],
+                     [helper.make_tensor_value_info(cat, u8, ["N", 4, "H", "W"]),
+                      helper.make_tensor_value_info(div_t, TensorProto.FLOAT, ["N", 1, "H", "W"])])
+    sess = ort.InferenceSession(part, sess_options=session_options, providers=["CPUExecutionProvider"])
+    reps = 64  # every value in many positions: vector bodies and tails of the kernels alike
+    values = np.tile(np.arange(256, dtype=np.uint8), reps).reshape(1, 1, 1, -1)
+    out_cat, out_div = sess.run(None, {sum_t: values, ratio_t: np.repeat(values, 3, axis=1)})
+    if out_cat.shape[1] != 4:
+        raise GatedInputError(f"input transform not found: {out_cat.shape[1]} channels, expected 4")
+    per_value = out_cat[0, :, 0].reshape(4, reps, 256)
+    div_values = np.asarray(out_div, np.float32).reshape(reps, 256)
+    if not ((per_value == per_value[:, :1]).all() and (div_values == div_values[:1]).all()
+            and (per_value[:3] == per_value[:1]).all()):
+        raise GatedInputError("input transform: a tabulated step depends on more than its own value")
+    ratio_scale, ratio_zero = scalar(q_ratio.input[1]), zero_point(q_ratio)
+    # what the graph's quantiser makes of 0 / 0 (a dark pixel: every slice and the divisor 0)
+    nan_model = _model_of(model, [helper.make_node("QuantizeLinear", ["v", "s", "z"], ["q"])],
+                          [helper.make_tensor_value_info("v", TensorProto.FLOAT, ["n"])],
+                          [helper.make_tensor_value_info("q", u8, ["n"])],
+                          [numpy_helper.from_array(np.asarray(ratio_scale, np.float32), "s"),
+                           numpy_helper.from_array(np.asarray(ratio_zero, np.uint8), "z")])
+    nan_sess = ort.InferenceSession(nan_model, providers=["CPUExecutionProvider"])
+    ratio_nan = int(nan_sess.run(None, {"v": np.full(64, np.nan, np.float32)})[0][0])
+    tables = InputTables(
+        sum_scale=scalar(q_sum.input[1]), sum_zero=zero_point(q_sum), ratio_scale=ratio_scale,
+        ratio_zero=ratio_zero, ratio_nan=ratio_nan, divisor=div_values[0].copy(),
+        ratio_out=per_value[0, 0].copy(), level_out=per_value[3, 0].copy())
+
+    rest = [helper.make_node("Transpose", [INPUT_NAME], [cat], name="gated_u8_to_nchw", perm=[0, 3, 1, 2])]
+    rest += _nodes_for(g, [o.name for o in g.output], {cat})
+    if any(x in n.input for n in rest):
+        raise GatedInputError("input transform not found: the network reads the raw input past it")
+    return tables, _model_of(model, rest, [helper.make_tensor_value_info(INPUT_NAME, u8, ["N", "H", "W", 4])],
+                             list(g.output))

@@ -1,0 +1,147 @@
+"""The decoder's faster equivalent of a shipped INT8 graph: the input transform in C (libgdinput.so,
+gatedepth.gated_input) and the upsampling in NHWC (gatedepth.graph_layout). It must give the graph
+as shipped's depth bit for bit, or not be used."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import subprocess
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+from gatedepth import REPO_ROOT
+from gatedepth.dataset import read_png10
+from gatedepth.gated_input import INPUT_NAME, GatedInputError, NativeInput, find_library, split_model
+from gatedepth.gates import default_gates
+from gatedepth.graph_layout import LayoutError, upsampling_in_nhwc
+from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL, ModelDecoder, normalise
+from onnx import helper, numpy_helper
+from real_frames import REAL_DAY, REAL_DAY_ID, REAL_NIGHT, REAL_NIGHT_ID
+
+
+@pytest.fixture(scope="module", autouse=True)
+def library() -> None:
+    if shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    subprocess.run(["make", "--no-print-directory", "-s", "firmware"], cwd=REPO_ROOT, check=True,
+                   stdout=subprocess.DEVNULL)
+    assert find_library() is not None
+
+
+def real_slices(root, frame_id: str) -> np.ndarray:  # noqa: ANN001
+    return np.stack([read_png10(root / f"gated{k}_10bit" / f"{frame_id}.png") for k in range(3)])
+
+
+def random_frame_set(shape: tuple[int, int], seed: int) -> np.ndarray:
+    """(4, H, W) uint16 from black to saturated, smooth and noisy, as a camera gives them."""
+    rng = np.random.default_rng(seed)
+    base = rng.integers(0, 1024, (4, 1, 1))
+    noise = rng.normal(0, 1, (4, *shape)) * rng.integers(1, 400, (4, 1, 1))
+    return np.clip(base + noise, 0, 1023).astype(np.uint16)
+
+
+def shipped_depth(dec: ModelDecoder, slices: np.ndarray, ambient: np.ndarray | None) -> np.ndarray:
+    return dec.run_network(dec.preprocess(slices, ambient))
+
+
+@pytest.mark.parametrize("path", [REALTIME_MODEL, PAPER_MODEL], ids=lambda p: p.stem)
+def test_the_faster_graph_gives_the_shipped_graphs_depth_bit_for_bit(path):
+    dec = ModelDecoder(path, threads=1)
+    assert dec.native_input is not None, dec.graph_note
+    assert "input transform in" in dec.graph_note and "upsampling in NHWC" in dec.graph_note
+    rows, cols = (slice(None), slice(None)) if path == REALTIME_MODEL else (slice(200, 568), slice(300, 940))
+    day = real_slices(REAL_DAY, REAL_DAY_ID)[:, rows, cols]  # the dataset layout: no ambient exposure
+    night = real_slices(REAL_NIGHT, REAL_NIGHT_ID)[:, rows, cols]
+    sim = random_frame_set(day.shape[1:], seed=7)
+    odd = random_frame_set((100, 150), seed=8)  # padded to the stride on both paths
+    cases = ((day, None), (night, None), (sim[:3], sim[3]), (odd[:3], odd[3]), (odd[:3], None))
+    for slices, ambient in cases:
+        want = shipped_depth(dec, slices, ambient)
+        got = dec.network_depth(slices, ambient)
+        assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_without_the_library_the_upsampling_rewrite_still_runs_and_the_depth_is_the_same(monkeypatch):
+    monkeypatch.setenv("GATEDEPTH_INPUT_LIB", "python")
+    dec = ModelDecoder(REALTIME_MODEL, threads=1)
+    assert dec.native_input is None and dec._fast is not None
+    assert dec.graph_note.startswith("upsampling in NHWC") and "libgdinput.so not found" not in dec.graph_note
+    fs = random_frame_set((64, 128), seed=9)
+    assert np.array_equal(dec.network_depth(fs[:3], fs[3]), shipped_depth(dec, fs[:3], fs[3]))
+
+
+def test_a_faster_graph_that_differs_on_the_check_frames_is_not_used(monkeypatch):
+    import gatedepth.model_runtime as mr
+
+    def off_by_one_level(data: bytes, opts: object = None):  # noqa: ANN202
+        tables, rest = split_model(data, opts)
+        return dataclasses.replace(tables, level_out=np.minimum(tables.level_out.astype(int) + 1, 255)
+                                   .astype(np.uint8)), rest
+
+    monkeypatch.setattr(mr, "split_model", off_by_one_level)
+    dec = ModelDecoder(REALTIME_MODEL, threads=1)
+    assert dec.native_input is None and dec._fast is None
+    assert "differs from it on a check frame set" in dec.graph_note
+    fs = random_frame_set((64, 128), seed=10)
+    depth, _ = dec.decode(fs[:3], fs[3], default_gates())  # the graph as shipped decodes
+    want = np.clip(shipped_depth(dec, fs[:3], fs[3])[0, 0], dec.card.min_depth_m, dec.card.max_depth_m)
+    assert np.array_equal(depth, dec.range_prior.apply(want, fs[:3]) if dec.range_prior else want)
+
+
+def test_dark_levels_that_are_not_whole_numbers_take_the_general_path_and_agree():
+    data = REALTIME_MODEL.read_bytes()
+    tables, rest = split_model(data)
+    full = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
+    cut = ort.InferenceSession(rest, providers=["CPUExecutionProvider"])
+    dark = (87.5, 70.25, 86.75, 87.5)
+    native = NativeInput(tables, dark, find_library())
+    assert native._ratio_table is None  # whole numbers only would allow the table
+    fs = random_frame_set((96, 160), seed=11)
+    for ambient in (fs[3], None):
+        want = full.run(None, {"slices": normalise(fs[:3], ambient, np.asarray(dark, np.float32))[None]})[0]
+        got = cut.run(None, {INPUT_NAME: native(fs[:3], ambient)[None]})[0]
+        assert np.array_equal(got, want)
+    whole = NativeInput(tables, (87.0, 70.0, 87.0, 87.0), find_library())
+    assert whole._ratio_table is not None
+
+
+def _with_initializer(data: bytes, name: str, value: np.ndarray) -> bytes:
+    model = onnx.load_from_string(data)
+    for t in model.graph.initializer:
+        if t.name == name:
+            t.CopyFrom(numpy_helper.from_array(value, name))
+    return model.SerializeToString()
+
+
+def test_a_graph_that_does_not_start_with_the_transform_is_not_split():
+    data = REALTIME_MODEL.read_bytes()
+    model = onnx.load_from_string(data)
+    clip = next(n for n in model.graph.node if n.op_type == "Clip")
+    with pytest.raises(GatedInputError, match=r"the first Clip is not max\(x, 0\)"):
+        split_model(_with_initializer(data, clip.input[1], np.array(0.1, np.float32)))
+    tiny = helper.make_model(helper.make_graph(
+        [helper.make_node("Identity", ["slices"], ["depth"])], "g",
+        [helper.make_tensor_value_info("slices", onnx.TensorProto.FLOAT, [1, 3, 4, 4])],
+        [helper.make_tensor_value_info("depth", onnx.TensorProto.FLOAT, [1, 3, 4, 4])]))
+    with pytest.raises(GatedInputError, match="0 Clip nodes read 'slices'"):
+        split_model(tiny.SerializeToString())
+    with pytest.raises(LayoutError, match="no DepthToSpace"):
+        upsampling_in_nhwc(tiny.SerializeToString())
+
+
+def test_bad_tables_and_frames_are_named():
+    tables, _ = split_model(REALTIME_MODEL.read_bytes())
+    broken = NativeInput(dataclasses.replace(tables, sum_scale=0.0), (87.0, 70.0, 87.0), find_library())
+    fs = random_frame_set((8, 8), seed=12)
+    with pytest.raises(GatedInputError, match="gd_gated_input: Invalid argument"):
+        broken(fs[:3], fs[3])
+    native = NativeInput(tables, (87.0, 70.0, 87.0), find_library())
+    with pytest.raises(ValueError, match=r"slices must be \(3, H, W\)"):
+        native(fs[:2], None)
+    with pytest.raises(ValueError, match="ambient must be"):
+        native(fs[:3], fs[3, :4])
+    with pytest.raises(GatedInputError, match="dark_levels must hold 3 or 4 values"):
+        NativeInput(tables, (87.0, 70.0), find_library())
