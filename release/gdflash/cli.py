@@ -23,9 +23,13 @@ from pathlib import Path
 from gdflash import CACHE, DIST, HW_UPDATE, REPO, FlashError, bundle, disk, ecu, pki, wheels
 
 DEFAULT_GATEDD = REPO / "build" / "firmware" / "aarch64" / "gatedd"
-# The rings' seqlock for the Python runtime on the ECU (gatedepth.seqlock; the depth service's unit
-# points GATEDEPTH_SEQLOCK_LIB at the slot's lib/ copy). Built beside gatedd by `make firmware`.
+# The Python runtime's C libraries on the ECU, built beside gatedd by `make firmware`; the slot's
+# bin/gatedepth points GATEDEPTH_SEQLOCK_LIB / GATEDEPTH_INPUT_LIB at their lib/ copies. The rings'
+# seqlock (gatedepth.seqlock) is required; the network's input transform (gatedepth.gated_input)
+# makes the decode faster and the runtime runs the graph's own without it.
 SEQLOCK_LIB = "libgdseqlock.so"
+INPUT_LIB = "libgdinput.so"
+RUNTIME_LIBS = (SEQLOCK_LIB, INPUT_LIB)
 REMOTE_DIR = "/var/tmp/gatedepth-update"
 
 
@@ -55,18 +59,18 @@ def _keys(args: argparse.Namespace) -> pki.SigningKeys:
 
 
 def app_inputs(
-    version: str, gatedd: Path, seqlock_lib: Path, site_packages: Path, versions: dict[str, str]
+    version: str, gatedd: Path, runtime_libs: list[Path], site_packages: Path, versions: dict[str, str]
 ) -> bundle.BundleInputs:
     """The application slot ``make dist`` ships (the A/B tests build their full bundles with it):
     gatedd, the depth service's installed packages and ``bin/gatedepth``, the INT8 models and
-    cards, hw/, the rings' seqlock library."""
+    cards, hw/, the runtime's C libraries (RUNTIME_LIBS)."""
     return bundle.BundleInputs(
         version=version,
         gatedd=gatedd,
         hw_dir=REPO / "hw",
         models_dir=REPO / "models" / "quantized",
         site_packages=site_packages,
-        extra_files={f"lib/{SEQLOCK_LIB}": seqlock_lib},
+        extra_files={f"lib/{lib.name}": lib for lib in runtime_libs},
         versions=versions,
     )
 
@@ -75,10 +79,11 @@ def dist(args: argparse.Namespace) -> int:
     gatedd = Path(args.gatedd)
     if not gatedd.exists():
         raise FlashError(f"{gatedd} missing: build it with `make firmware ARCH=aarch64` (or pass --gatedd)")
-    seqlock_lib = gatedd.parent / SEQLOCK_LIB
-    if not seqlock_lib.exists():
-        raise FlashError(f"{seqlock_lib} missing: build it with `make firmware ARCH=aarch64`")
-    bundle.check_aarch64(seqlock_lib)
+    runtime_libs = [gatedd.parent / name for name in RUNTIME_LIBS]
+    for lib in runtime_libs:
+        if not lib.exists():
+            raise FlashError(f"{lib} missing: build it with `make firmware ARCH=aarch64`")
+        bundle.check_aarch64(lib)
     version = args.version or _version()
     out_dir = Path(args.out)
     work = CACHE / "dist-work"
@@ -90,7 +95,7 @@ def dist(args: argparse.Namespace) -> int:
     inputs = app_inputs(
         version,
         gatedd,
-        seqlock_lib,
+        runtime_libs,
         work / "site-packages",
         {
             "gatedd": bundle.gatedd_version(gatedd),

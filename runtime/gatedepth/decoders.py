@@ -119,13 +119,13 @@ class DecoderChooser:
         self.warned: set[int] = set()
 
     @classmethod
-    def for_model_file(cls, model_path: Path | None, threads: int = 1) -> DecoderChooser:
+    def for_model_file(cls, model_path: Path | None, threads: int = 1, **model_kw: object) -> DecoderChooser:
         """For a running system: a missing or corrupt model, or one that fails its self-test on the
-        probe frame set, means least squares, with the reason."""
+        probe frame set, means least squares, with the reason. ``model_kw`` go to the ModelDecoder."""
         if model_path is None:
             return cls(None, "no model file given")
         try:
-            model = get_decoder("model", model_path=model_path, threads=threads)
+            model = get_decoder("model", model_path=model_path, threads=threads, **model_kw)
             model.self_test()  # type: ignore[attr-defined]
             return cls(model)
         except Exception as exc:  # missing file, integrity, onnxruntime, self-test: all mean "no model"

@@ -10,6 +10,8 @@ plausible-looking wrong depth. The preprocessing functions here are the ones tra
 from __future__ import annotations
 
 import json
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -150,15 +152,23 @@ class ModelDecoder:
     name = "model"
 
     def __init__(self, model_path: Path | None = None, threads: int = 0, spin: bool = True,
-                 range_prior: RangePrior | Path | None = RANGE_PRIOR) -> None:
+                 range_prior: RangePrior | Path | None = RANGE_PRIOR, fast_graph: str = "now",
+                 on_fast_graph: Callable[[str], None] | None = None) -> None:
         """``threads``: onnxruntime intra-op threads (0 = all cores). ``spin``: let them busy-wait
         between runs (onnxruntime's default); turn it off when other work shares the cores right
         after each run (the fused decoder's per-pixel fit), or the waiting threads steal their time.
         ``range_prior``: clips the depth of pixels without laser signal into their position's range
         (:mod:`gatedepth.range_prior`; default the shipped one, None = the network's answer alone).
         A corrupt prior is refused; a missing one, or one built for another calibration, means the
-        network alone (``range_prior_note`` says why)."""
+        network alone (``range_prior_note`` says why).
+        ``fast_graph``: build the faster equivalent graph (:meth:`network_depth`) "now", in the
+        "background" (a service: it decodes on the graph as shipped until the faster one is checked;
+        importing onnx alone takes 0.6 s on the host, far longer on an emulated ECU), or "off".
+        ``on_fast_graph`` is called with ``graph_note`` once that is settled."""
         import onnxruntime as ort
+
+        if fast_graph not in ("now", "background", "off"):
+            raise ValueError(f"fast_graph must be now, background or off, got {fast_graph!r}")
 
         self.model_path = Path(model_path) if model_path is not None else DEFAULT_MODEL
         self.card = ModelCard.load(card_path_for(self.model_path))
@@ -183,8 +193,38 @@ class ModelDecoder:
         except Exception as exc:  # onnxruntime raises its own exception types
             raise ModelIntegrityError(f"{self.model_path}: onnxruntime cannot load it ({exc})") from exc
         self.input_name = self.session.get_inputs()[0].name
-        self.native_input, self._fast, self.graph_note = self._fast_graph(data, opts, ort)
         self.range_prior, self.range_prior_note = self._range_prior(range_prior)
+        # (session, C input or None), set once and whole: lanes read it without a lock
+        self._fast_pair: tuple[object, NativeInput | None] | None = None
+        self.graph_note = "the graph as shipped (" + ("faster graph off)" if fast_graph == "off" else
+                                                       "the faster graph is being built)")
+        self.fast_graph_settled = threading.Event()
+
+        def settle() -> None:
+            native, fast, note = self._fast_graph(data, opts, ort)
+            self._fast_pair = (fast, native) if fast is not None else None
+            self.graph_note = note
+            self.fast_graph_settled.set()
+            if on_fast_graph is not None:
+                on_fast_graph(note)
+
+        if fast_graph == "now":
+            settle()
+        elif fast_graph == "background":
+            threading.Thread(target=settle, name="fast-graph", daemon=True).start()
+        else:
+            self.fast_graph_settled.set()
+
+    @property
+    def native_input(self) -> NativeInput | None:
+        """The C input transform the faster graph runs on (None: the graph's own, or no faster graph)."""
+        pair = self._fast_pair
+        return pair[1] if pair is not None else None
+
+    @property
+    def fast_session(self) -> object | None:
+        pair = self._fast_pair
+        return pair[0] if pair is not None else None
 
     def _fast_graph(self, data: bytes, opts: object,
                     ort: object) -> tuple[NativeInput | None, object | None, str]:
@@ -296,9 +336,10 @@ class ModelDecoder:
     def network_depth(self, slices: np.ndarray, ambient: np.ndarray | None) -> np.ndarray:
         """(3,H,W) uint16 (+ ambient) -> depth metres (1,1,H',W'): through the faster equivalent
         graph where it was found equal at load (``graph_note``), else the graph as shipped."""
-        if self._fast is None:
+        pair = self._fast_pair
+        if pair is None:
             return self.run_network(self.preprocess(slices, ambient))
-        return self._run_fast(self._fast, self.native_input, slices, ambient)
+        return self._run_fast(pair[0], pair[1], slices, ambient)
 
     def self_test(self) -> None:
         """Decode the probe frame set once; ModelSelfTestError unless every pixel gets a finite depth

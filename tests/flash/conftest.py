@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "release"))
 from gdflash import REPO, bundle, cli, disk, ecu, pki, wheels  # noqa: E402
 
 REAL_GATEDD = REPO / "build" / "firmware" / "aarch64" / "gatedd"
-SEQLOCK_LIB = REAL_GATEDD.parent / cli.SEQLOCK_LIB
+RUNTIME_LIBS = [REAL_GATEDD.parent / name for name in cli.RUNTIME_LIBS]
 HERE = Path(__file__).resolve().parent
 STANDIN = Path(__file__).resolve().parent / "standin" / "gatedd_standin.c"
 TIMINGS: list[tuple[str, float]] = []
@@ -112,19 +112,19 @@ def flash_env(tmp_path_factory: pytest.TempPathFactory) -> FlashEnv:
     hw = REPO / "hw"
     ws = wheels.fetch()
     rt = wheels.build_runtime_wheel(root / "runtime-wheel")
-    real = REAL_GATEDD.exists() and SEQLOCK_LIB.exists()
+    real = REAL_GATEDD.exists() and all(lib.exists() for lib in RUNTIME_LIBS)
     if real:  # the full bundles: what `make dist` ships, built the same way (cli.app_inputs)
         site = root / "site-packages"
         wheels.install_tree(rt, ws.wheels, site)
-        seqlock = Path(shutil.copy2(SEQLOCK_LIB, root / cli.SEQLOCK_LIB))
+        libs = [Path(shutil.copy2(lib, root / lib.name)) for lib in RUNTIME_LIBS]
         versions = {"gatedd": bundle.gatedd_version(gatedd)}
-        _build(root, bundles, "v2.gdb", cli.app_inputs("2.0.0", gatedd, seqlock, site, versions), keys)
+        _build(root, bundles, "v2.gdb", cli.app_inputs("2.0.0", gatedd, libs, site, versions), keys)
         # Signed and consistent, but its model is not the file its card describes (a release made
         # from a damaged model): the slot installs, and its depth service must refuse the model.
         broken = root / "broken-model.onnx"
         model = REPO / "models" / "quantized" / "gated2depth_realtime_int8.onnx"
         _flip_byte(model, broken, model.stat().st_size // 2)
-        bad = cli.app_inputs("2.1.0-broken-model", gatedd, seqlock, site, versions)
+        bad = cli.app_inputs("2.1.0-broken-model", gatedd, libs, site, versions)
         bad.extra_files["models/gated2depth_realtime_int8.onnx"] = broken
         _build(root, bundles, "broken-model.gdb", bad, keys)
     # A random payload fills the small bundles' images, so a half-written slot differs from a whole one.
@@ -217,7 +217,8 @@ def depth_vm(flash_env: FlashEnv, tmp_path: Path, request: pytest.FixtureRequest
     frame and depth rings): the ECU that full bundles run on."""
     if flash_env.image_python is None:
         pytest.skip(
-            "full bundles need the aarch64 gatedd and libgdseqlock.so (make firmware ARCH=aarch64)")
+            "full bundles need the aarch64 gatedd, libgdseqlock.so and libgdinput.so "
+            "(make firmware ARCH=aarch64)")
     yield from _vm(flash_env, flash_env.image_python, tmp_path, request, memory_mib=1024)
 
 

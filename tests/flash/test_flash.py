@@ -298,7 +298,7 @@ def test_bundle_manifest_pins_every_file_and_the_signature_covers_it(flash_env: 
         assert f"models/{card.name}" in meta["files"]
         assert any(k.startswith("model.") for k in meta)
     assert "hw/update/ecu-app-start" in meta["files"] and "bin/gatedepth" in meta["files"]
-    assert "lib/libgdseqlock.so" in meta["files"]
+    assert "lib/libgdseqlock.so" in meta["files"] and "lib/libgdinput.so" in meta["files"]
     assert f"{wheels.SITE_PACKAGES}/onnxruntime/__init__.py" in meta["files"]
     assert f"{wheels.SITE_PACKAGES}/gatedepth/commands/serve.py" in meta["files"]
     assert any(f.startswith(f"{wheels.SITE_PACKAGES}/numpy/") and f.endswith(".pyc") for f in meta["files"])

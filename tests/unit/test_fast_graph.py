@@ -67,7 +67,7 @@ def test_the_faster_graph_gives_the_shipped_graphs_depth_bit_for_bit(path):
 def test_without_the_library_the_upsampling_rewrite_still_runs_and_the_depth_is_the_same(monkeypatch):
     monkeypatch.setenv("GATEDEPTH_INPUT_LIB", "python")
     dec = ModelDecoder(REALTIME_MODEL, threads=1)
-    assert dec.native_input is None and dec._fast is not None
+    assert dec.native_input is None and dec.fast_session is not None
     assert dec.graph_note.startswith("upsampling in NHWC") and "libgdinput.so not found" not in dec.graph_note
     fs = random_frame_set((64, 128), seed=9)
     assert np.array_equal(dec.network_depth(fs[:3], fs[3]), shipped_depth(dec, fs[:3], fs[3]))
@@ -83,7 +83,7 @@ def test_a_faster_graph_that_differs_on_the_check_frames_is_not_used(monkeypatch
 
     monkeypatch.setattr(mr, "split_model", off_by_one_level)
     dec = ModelDecoder(REALTIME_MODEL, threads=1)
-    assert dec.native_input is None and dec._fast is None
+    assert dec.native_input is None and dec.fast_session is None
     assert "differs from it on a check frame set" in dec.graph_note
     fs = random_frame_set((64, 128), seed=10)
     depth, _ = dec.decode(fs[:3], fs[3], default_gates())  # the graph as shipped decodes
@@ -145,3 +145,18 @@ def test_bad_tables_and_frames_are_named():
         native(fs[:3], fs[3, :4])
     with pytest.raises(GatedInputError, match="dark_levels must hold 3 or 4 values"):
         NativeInput(tables, (87.0, 70.0), find_library())
+
+
+def test_a_service_decodes_on_the_shipped_graph_until_the_faster_one_is_checked():
+    notes: list[str] = []
+    dec = ModelDecoder(REALTIME_MODEL, threads=1, fast_graph="background", on_fast_graph=notes.append)
+    fs = random_frame_set((64, 128), seed=13)
+    want = shipped_depth(dec, fs[:3], fs[3])
+    assert np.array_equal(dec.network_depth(fs[:3], fs[3]), want)  # whichever graph runs now
+    assert dec.fast_graph_settled.wait(60)
+    assert notes == [dec.graph_note] and dec.fast_session is not None
+    assert np.array_equal(dec.network_depth(fs[:3], fs[3]), want)
+    off = ModelDecoder(REALTIME_MODEL, threads=1, fast_graph="off")
+    assert off.fast_graph_settled.is_set() and off.fast_session is None and "off" in off.graph_note
+    with pytest.raises(ValueError, match="fast_graph must be"):
+        ModelDecoder(REALTIME_MODEL, fast_graph="later")

@@ -124,7 +124,10 @@ def _chooser(args: argparse.Namespace, threads: int) -> DecoderChooser:
     if args.model is not None and not args.model.exists() and args.require_model:
         raise CommandError(f"--model {args.model}: no such file")
     model = args.model if args.model is not None else shipped_model()
-    chooser = DecoderChooser.for_model_file(model, threads)
+    # the faster equivalent graph is built and checked beside the first decodes (see ModelDecoder)
+    chooser = DecoderChooser.for_model_file(
+        model, threads, fast_graph="background",
+        on_fast_graph=lambda note: print(f"serve: decoder graph: {note}", file=sys.stderr, flush=True))
     if chooser.model is None and args.require_model:
         raise CommandError(f"cannot load the INT8 model ({chooser.why_no_model})")
     return chooser
