@@ -58,19 +58,47 @@ def _keys(args: argparse.Namespace) -> pki.SigningKeys:
     return pki.make_keys(CACHE / "pki-dev", "dev")
 
 
+MODELS = REPO / "models" / "quantized"
+
+
+def prepared_graphs(models_dir: Path, work: Path) -> dict[str, Path]:
+    """Each shipped model's faster equivalent graph, prepared here (gatedepth.fast_graph: it needs
+    the onnx package, which the slot does not carry) to ship beside it as ``models/<stem>.fast/``."""
+    from gatedepth import fast_graph
+
+    out: dict[str, Path] = {}
+    for model in sorted(models_dir.glob("*.onnx")):
+        try:
+            folder = fast_graph.prepare(model, work)
+        except fast_graph.FastGraphError as exc:
+            print(f"dist: {model.name}: no faster graph ({exc})", file=sys.stderr)
+            continue
+        out.update({f"models/{folder.name}/{f.name}": f for f in sorted(folder.iterdir())})
+    return out
+
+
 def app_inputs(
-    version: str, gatedd: Path, runtime_libs: list[Path], site_packages: Path, versions: dict[str, str]
+    version: str,
+    gatedd: Path,
+    runtime_libs: list[Path],
+    site_packages: Path,
+    versions: dict[str, str],
+    work: Path,
 ) -> bundle.BundleInputs:
     """The application slot ``make dist`` ships (the A/B tests build their full bundles with it):
     gatedd, the depth service's installed packages and ``bin/gatedepth``, the INT8 models and
-    cards, hw/, the runtime's C libraries (RUNTIME_LIBS)."""
+    cards with their prepared faster graphs (written under ``work``), hw/, the runtime's C
+    libraries (RUNTIME_LIBS)."""
     return bundle.BundleInputs(
         version=version,
         gatedd=gatedd,
         hw_dir=REPO / "hw",
-        models_dir=REPO / "models" / "quantized",
+        models_dir=MODELS,
         site_packages=site_packages,
-        extra_files={f"lib/{lib.name}": lib for lib in runtime_libs},
+        extra_files={
+            **{f"lib/{lib.name}": lib for lib in runtime_libs},
+            **prepared_graphs(MODELS, work / "fast-graphs"),
+        },
         versions=versions,
     )
 
@@ -102,6 +130,7 @@ def dist(args: argparse.Namespace) -> int:
             "python": wheels.PYTHON_VERSION,
             **{f"wheel_unavailable.{wheels._name(r)}": "none" for r in ws.failed},
         },
+        work,
     )
     keys = _keys(args)
     name = f"gatedepth-{version}-aarch64"

@@ -6,13 +6,15 @@ graph that is a dozen full-resolution onnxruntime steps, about 10 ms of a 1280x7
 core, after the runtime's own normalisation pass. ``libgdinput.so`` (``firmware/src/gated_input.c``)
 does normalisation and transform in one pass on the raw frames.
 
-Nothing is re-implemented from the training code: :func:`split_model` finds the transform in the
-model's graph, reads its two per-pixel quantisations (the sum, the ratios) and tabulates every
-later step by running the graph's own nodes on all 256 quantised values (the log level and the
-ratios' divisor depend on the quantised sum alone, the concatenation's requantisation on one
-quantised value alone). What remains of the graph is a model whose input is the first
-convolution's uint8 tensor. :class:`gatedepth.model_runtime.ModelDecoder` uses the pair only where
-it gives the full graph's depth bit for bit on its check frames, and the full graph otherwise.
+Nothing is re-implemented from the training code: :func:`cut_model` finds the transform in the
+model's graph and its two per-pixel quantisations (the sum, the ratios), and needs the onnx package;
+:func:`read_tables` tabulates every later step by running the graph's own nodes on all 256
+quantised values, with onnxruntime alone (the log level and the ratios' divisor depend on the
+quantised sum alone, the concatenation's requantisation on one quantised value alone). What
+remains of the graph is a model whose input is the first convolution's uint8 tensor.
+:mod:`gatedepth.fast_graph` prepares the cut where onnx is installed, and
+:class:`gatedepth.model_runtime.ModelDecoder` uses it only where it gives the full graph's depth bit
+for bit on its check frames, and the full graph otherwise.
 """
 
 from __future__ import annotations
@@ -65,6 +67,21 @@ class InputTables:
         ctypes.memmove(t.ratio_out, np.ascontiguousarray(self.ratio_out, np.uint8).ctypes.data, 256)
         ctypes.memmove(t.level_out, np.ascontiguousarray(self.level_out, np.uint8).ctypes.data, 256)
         return t
+
+
+@dataclass(frozen=True)
+class InputCut:
+    """The input transform cut out of a model: ``part`` (inputs ``sum_q`` (N,1,H,W) and ``ratio_q``
+    (N,3,H,W) uint8, ``nan`` (n) float32; outputs ``cat`` (N,4,H,W) uint8, ``divisor`` (N,1,H,W)
+    float32, ``nan_q`` (n) uint8: every step after the two per-pixel quantisations, and the ratios'
+    quantiser) and ``rest`` (the network from the first convolution's tensor, input ``gated_u8``)."""
+
+    part: bytes
+    rest: bytes
+    sum_scale: float
+    sum_zero: int
+    ratio_scale: float
+    ratio_zero: int
 
 
 def find_library() -> Path | None:
@@ -158,13 +175,10 @@ def _model_of(model, nodes: list, inputs: list, outputs: list, extra: list | Non
     return part.SerializeToString()
 
 
-def split_model(model_bytes: bytes, session_options: object = None) -> tuple[InputTables, bytes]:
-    """The tables of the model's input transform and the rest of its graph (input ``gated_u8``,
-    (N, H, W, 4) uint8, transposed to the graph's NCHW by its first node, which onnxruntime cancels
-    against its own transpose in front of the NHWC int8 convolution); GatedInputError if the graph
-    does not start with that transform."""
+def cut_model(model_bytes: bytes) -> InputCut:
+    """The model's input transform cut out of its graph (needs the onnx package); GatedInputError
+    if the graph does not start with that transform."""
     import onnx
-    import onnxruntime as ort
     from onnx import TensorProto, helper, numpy_helper
 
     model = onnx.load_from_string(model_bytes)
@@ -217,43 +231,67 @@ def split_model(model_bytes: bytes, session_options: object = None) -> tuple[Inp
             raise GatedInputError(f"input transform not found: {q.output[0]!r} is not quantised to uint8")
         return int(init[q.input[2]].reshape(()))
 
-    u8 = TensorProto.UINT8
+    u8, f32 = TensorProto.UINT8, TensorProto.FLOAT
     part_nodes = _nodes_for(g, [cat, div_t], {sum_t, ratio_t})
     if any(x in n.input for n in part_nodes):
         raise GatedInputError("input transform not found: its later steps read the raw input directly")
-    part = _model_of(model, part_nodes,
-                     [helper.make_tensor_value_info(sum_t, u8, ["N", 1, "H", "W"]),
-                      helper.make_tensor_value_info(ratio_t, u8, ["N", 3, "H", "W"])],
-                     [helper.make_tensor_value_info(cat, u8, ["N", 4, "H", "W"]),
-                      helper.make_tensor_value_info(div_t, TensorProto.FLOAT, ["N", 1, "H", "W"])])
-    sess = ort.InferenceSession(part, sess_options=session_options, providers=["CPUExecutionProvider"])
-    reps = 64  # every value in many positions: vector bodies and tails of the kernels alike
-    values = np.tile(np.arange(256, dtype=np.uint8), reps).reshape(1, 1, 1, -1)
-    out_cat, out_div = sess.run(None, {sum_t: values, ratio_t: np.repeat(values, 3, axis=1)})
-    if out_cat.shape[1] != 4:
-        raise GatedInputError(f"input transform not found: {out_cat.shape[1]} channels, expected 4")
-    per_value = out_cat[0, :, 0].reshape(4, reps, 256)
-    div_values = np.asarray(out_div, np.float32).reshape(reps, 256)
-    if not ((per_value == per_value[:, :1]).all() and (div_values == div_values[:1]).all()
-            and (per_value[:3] == per_value[:1]).all()):
-        raise GatedInputError("input transform: a tabulated step depends on more than its own value")
     ratio_scale, ratio_zero = scalar(q_ratio.input[1]), zero_point(q_ratio)
-    # what the graph's quantiser makes of 0 / 0 (a dark pixel: every slice and the divisor 0)
-    nan_model = _model_of(model, [helper.make_node("QuantizeLinear", ["v", "s", "z"], ["q"])],
-                          [helper.make_tensor_value_info("v", TensorProto.FLOAT, ["n"])],
-                          [helper.make_tensor_value_info("q", u8, ["n"])],
-                          [numpy_helper.from_array(np.asarray(ratio_scale, np.float32), "s"),
-                           numpy_helper.from_array(np.asarray(ratio_zero, np.uint8), "z")])
-    nan_sess = ort.InferenceSession(nan_model, providers=["CPUExecutionProvider"])
-    ratio_nan = int(nan_sess.run(None, {"v": np.full(64, np.nan, np.float32)})[0][0])
-    tables = InputTables(
-        sum_scale=scalar(q_sum.input[1]), sum_zero=zero_point(q_sum), ratio_scale=ratio_scale,
-        ratio_zero=ratio_zero, ratio_nan=ratio_nan, divisor=div_values[0].copy(),
-        ratio_out=per_value[0, 0].copy(), level_out=per_value[3, 0].copy())
-
+    # fixed names outside, the graph's own inside; and what its quantiser makes of 0 / 0 (a dark
+    # pixel: every slice and the divisor 0) from the same QuantizeLinear as the ratios'
+    part_nodes = [helper.make_node("Identity", ["sum_q"], [sum_t]),
+                  helper.make_node("Identity", ["ratio_q"], [ratio_t]), *part_nodes,
+                  helper.make_node("Identity", [cat], ["cat"]),
+                  helper.make_node("Identity", [div_t], ["divisor"]),
+                  helper.make_node("QuantizeLinear", ["nan", "nan_scale", "nan_zero"], ["nan_q"])]
+    part = _model_of(model, part_nodes,
+                     [helper.make_tensor_value_info("sum_q", u8, ["N", 1, "H", "W"]),
+                      helper.make_tensor_value_info("ratio_q", u8, ["N", 3, "H", "W"]),
+                      helper.make_tensor_value_info("nan", f32, ["n"])],
+                     [helper.make_tensor_value_info("cat", u8, ["N", 4, "H", "W"]),
+                      helper.make_tensor_value_info("divisor", f32, ["N", 1, "H", "W"]),
+                      helper.make_tensor_value_info("nan_q", u8, ["n"])],
+                     [numpy_helper.from_array(np.asarray(ratio_scale, np.float32), "nan_scale"),
+                      numpy_helper.from_array(np.asarray(ratio_zero, np.uint8), "nan_zero")])
     rest = [helper.make_node("Transpose", [INPUT_NAME], [cat], name="gated_u8_to_nchw", perm=[0, 3, 1, 2])]
     rest += _nodes_for(g, [o.name for o in g.output], {cat})
     if any(x in n.input for n in rest):
         raise GatedInputError("input transform not found: the network reads the raw input past it")
-    return tables, _model_of(model, rest, [helper.make_tensor_value_info(INPUT_NAME, u8, ["N", "H", "W", 4])],
-                             list(g.output))
+    rest_model = _model_of(model, rest, [helper.make_tensor_value_info(INPUT_NAME, u8, ["N", "H", "W", 4])],
+                           list(g.output))
+    return InputCut(part=part, rest=rest_model, sum_scale=scalar(q_sum.input[1]), sum_zero=zero_point(q_sum),
+                    ratio_scale=ratio_scale, ratio_zero=ratio_zero)
+
+
+def read_tables(cut: InputCut, session_options: object = None) -> InputTables:
+    """The tables, read off the cut's part graph by onnxruntime (no onnx package needed): every
+    later step run on all 256 quantised values, each in many positions."""
+    import onnxruntime as ort
+
+    try:
+        sess = ort.InferenceSession(cut.part, sess_options=session_options,
+                                    providers=["CPUExecutionProvider"])
+        reps = 64  # every value in many positions: vector bodies and tails of the kernels alike
+        values = np.tile(np.arange(256, dtype=np.uint8), reps).reshape(1, 1, 1, -1)
+        out_cat, out_div, out_nan = sess.run(None, {"sum_q": values, "ratio_q": np.repeat(values, 3, axis=1),
+                                                     "nan": np.full(64, np.nan, np.float32)})
+    except Exception as exc:  # onnxruntime raises its own types
+        raise GatedInputError(f"input transform: its part graph does not run ({exc})") from exc
+    if out_cat.shape[:2] != (1, 4):
+        raise GatedInputError(f"input transform: {out_cat.shape[1]} channels, expected 4")
+    per_value = out_cat[0, :, 0].reshape(4, reps, 256)
+    div_values = np.asarray(out_div, np.float32).reshape(reps, 256)
+    if not ((per_value == per_value[:, :1]).all() and (div_values == div_values[:1]).all()
+            and (per_value[:3] == per_value[:1]).all() and (out_nan == out_nan[0]).all()):
+        raise GatedInputError("input transform: a tabulated step depends on more than its own value")
+    return InputTables(
+        sum_scale=cut.sum_scale, sum_zero=cut.sum_zero, ratio_scale=cut.ratio_scale,
+        ratio_zero=cut.ratio_zero, ratio_nan=int(out_nan[0]), divisor=div_values[0].copy(),
+        ratio_out=per_value[0, 0].copy(), level_out=per_value[3, 0].copy())
+
+
+def split_model(model_bytes: bytes, session_options: object = None) -> tuple[InputTables, bytes]:
+    """The tables of the model's input transform and the rest of its graph (input ``gated_u8``,
+    (N, H, W, 4) uint8, transposed to the graph's NCHW by its first node, which onnxruntime cancels
+    against its own transpose in front of the NHWC int8 convolution)."""
+    cut = cut_model(model_bytes)
+    return read_tables(cut, session_options), cut.rest

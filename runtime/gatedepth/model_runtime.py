@@ -25,10 +25,9 @@ from gatedepth.gated_input import (
     GatedInputError,
     NativeInput,
     find_library,
-    split_model,
+    read_tables,
 )
 from gatedepth.gates import GateConfig
-from gatedepth.graph_layout import LayoutError, upsampling_in_nhwc
 from gatedepth.range_prior import RANGE_PRIOR, RangePrior, RangePriorError
 
 FULL_SCALE_DN = 1023.0
@@ -228,37 +227,33 @@ class ModelDecoder:
 
     def _fast_graph(self, data: bytes, opts: object,
                     ort: object) -> tuple[NativeInput | None, object | None, str]:
-        """The faster equivalent of the graph, where its depth equals the graph's bit for bit on the
-        check frame sets: the input transform in C (:mod:`gatedepth.gated_input`, where the library
-        is found) and the upsampling in NHWC (:mod:`gatedepth.graph_layout`). Returns (the C input
-        or None, the session or None, what runs and why)."""
-        native, graph, done, why_not = None, data, [], []
+        """The faster equivalent of the graph (:mod:`gatedepth.fast_graph`), derived here where the
+        onnx package is installed, else the one prepared beside the model; used only where its
+        depth equals the graph's bit for bit on the check frame sets. Returns (the C input or None,
+        the session or None, what runs and why)."""
+        from gatedepth import fast_graph
+
         lib = find_library()
-        if lib is None:
-            why_not.append(f"{LIB_NAME} not found")
-        else:
+        try:
             try:
-                tables, graph = split_model(data, opts)
-                native = NativeInput(tables, self.card.dark_levels, lib)
-                done.append(f"input transform in {lib}")
-            except GatedInputError as exc:
-                why_not.append(str(exc))
-            except Exception as exc:  # onnx / onnxruntime raise their own types
-                why_not.append(f"input transform not separable ({exc})")
-        try:
-            graph = upsampling_in_nhwc(graph)
-            done.append("upsampling in NHWC")
-        except LayoutError as exc:
-            why_not.append(str(exc))
-        except Exception as exc:  # onnx raises its own types
-            why_not.append(f"upsampling not rewritten ({exc})")
-        if not done:
-            return None, None, "the graph as shipped (" + "; ".join(why_not) + ")"
-        try:
-            fast = ort.InferenceSession(graph, sess_options=opts,  # type: ignore[attr-defined]
+                fg = fast_graph.derive(data, cut_input=lib is not None)
+                source = ""
+            except ImportError:  # the ECU's slot: no onnx package, the graph prepared by `make dist`
+                fg = fast_graph.load(fast_graph.folder_for(self.model_path), self.card.sha256)
+                source = f" (prepared in {fast_graph.folder_for(self.model_path).name}/)"
+            native = None
+            if fg.cut is not None:
+                if lib is None:
+                    raise fast_graph.FastGraphError(f"{LIB_NAME} not found for the prepared input cut")
+                native = NativeInput(read_tables(fg.cut, opts), self.card.dark_levels, lib)
+            fast = ort.InferenceSession(fg.graph, sess_options=opts,  # type: ignore[attr-defined]
                                         providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own types
+        except (fast_graph.FastGraphError, GatedInputError) as exc:
+            return None, None, f"the graph as shipped ({exc})"
+        except Exception as exc:  # onnx / onnxruntime raise their own types
             return None, None, f"the graph as shipped (the faster one does not load: {exc})"
+        done = [f"input transform in {lib}" if d == fast_graph.INPUT_CUT else d for d in fg.done]
+        own_input = f"; {LIB_NAME} not found: the graph's own input transform" if lib is None else ""
         for images in check_frame_sets(self.card.dark_levels):
             for ambient in (images[3], None):
                 full = self.run_network(self.preprocess(images[:3], ambient))
@@ -266,7 +261,8 @@ class ModelDecoder:
                 if not np.array_equal(full, same, equal_nan=True):
                     return None, None, ("the graph as shipped (" + ", ".join(done)
                                         + " differs from it on a check frame set)")
-        return native, fast, ", ".join(done) + " (equal to the graph's on the check frame sets)"
+        return native, fast, (", ".join(done) + source + " (equal to the graph's on the check frame sets)"
+                              + own_input)
 
     def _run_fast(self, session: object, native: NativeInput | None, slices: np.ndarray,
                   ambient: np.ndarray | None) -> np.ndarray:

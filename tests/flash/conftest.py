@@ -118,13 +118,13 @@ def flash_env(tmp_path_factory: pytest.TempPathFactory) -> FlashEnv:
         wheels.install_tree(rt, ws.wheels, site)
         libs = [Path(shutil.copy2(lib, root / lib.name)) for lib in RUNTIME_LIBS]
         versions = {"gatedd": bundle.gatedd_version(gatedd)}
-        _build(root, bundles, "v2.gdb", cli.app_inputs("2.0.0", gatedd, libs, site, versions), keys)
+        _build(root, bundles, "v2.gdb", cli.app_inputs("2.0.0", gatedd, libs, site, versions, root), keys)
         # Signed and consistent, but its model is not the file its card describes (a release made
         # from a damaged model): the slot installs, and its depth service must refuse the model.
         broken = root / "broken-model.onnx"
         model = REPO / "models" / "quantized" / "gated2depth_realtime_int8.onnx"
         _flip_byte(model, broken, model.stat().st_size // 2)
-        bad = cli.app_inputs("2.1.0-broken-model", gatedd, libs, site, versions)
+        bad = cli.app_inputs("2.1.0-broken-model", gatedd, libs, site, versions, root)
         bad.extra_files["models/gated2depth_realtime_int8.onnx"] = broken
         _build(root, bundles, "broken-model.gdb", bad, keys)
     # A random payload fills the small bundles' images, so a half-written slot differs from a whole one.

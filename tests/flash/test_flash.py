@@ -93,7 +93,8 @@ CAMERA = (
 READBACK = (
     f"PYTHONPATH={SITE} GATEDEPTH_SEQLOCK_LIB=/opt/gatedepth/lib/libgdseqlock.so "
     f"python3.11 {BENCH}/ecu_depth.py --count {{count}} --timeout 150 --out /mnt/job/depth; "
-    "tail -n 2 /run/gatedepth/depth.log; tail -n 1 /run/gatedepth/camera.log; "
+    "grep 'decoder graph' /run/gatedepth/depth.log; tail -n 2 /run/gatedepth/depth.log; "
+    "tail -n 1 /run/gatedepth/camera.log; "
     "candump -L -n 3 -T 2000 vcan0,402:7FF "
     "| sh /usr/lib/gatedepth/can-decode /opt/gatedepth/hw/can/gatedepth.dbc DepthStatus"
 )
@@ -118,6 +119,9 @@ def test_full_bundle_runs_camera_to_depth_on_the_ecu_and_is_confirmed_on_its_dep
     assert trial.marker("ECU-MARK good slot=B"), trial.markers()
     assert trial.marker(f"ECU-DEPTH frames={count + 1}"), trial.text[-3000:]
     assert "State=" in trial.text.split("ECU-DEPTH", 1)[1], "no DepthStatus after the health check"
+    # the faster graph prepared by `make dist` (the slot has no onnx), checked on the ECU, took over
+    assert ("serve: decoder graph: input transform in /opt/gatedepth/lib/libgdinput.so, upsampling in NHWC "
+            "(prepared in gated2depth_realtime_int8.fast/) (equal to the graph's") in trial.text, trial.text[-3000:]
     out = depth_vm.job_dir / "depth"
     meta = json.loads((out / "depth.json").read_text())
     card = model_card()
@@ -299,6 +303,9 @@ def test_bundle_manifest_pins_every_file_and_the_signature_covers_it(flash_env: 
         assert any(k.startswith("model.") for k in meta)
     assert "hw/update/ecu-app-start" in meta["files"] and "bin/gatedepth" in meta["files"]
     assert "lib/libgdseqlock.so" in meta["files"] and "lib/libgdinput.so" in meta["files"]
+    prepared = ("fast_graph.json", "graph.onnx", "input_part.onnx")  # prepared here: the slot has no onnx
+    for stem in ("gated2depth_realtime_int8", "gated2depth_paper_int8"):
+        assert {f"models/{stem}.fast/{f}" for f in prepared} <= set(meta["files"])
     assert f"{wheels.SITE_PACKAGES}/onnxruntime/__init__.py" in meta["files"]
     assert f"{wheels.SITE_PACKAGES}/gatedepth/commands/serve.py" in meta["files"]
     assert any(f.startswith(f"{wheels.SITE_PACKAGES}/numpy/") and f.endswith(".pyc") for f in meta["files"])

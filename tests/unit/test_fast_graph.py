@@ -5,16 +5,26 @@ as shipped's depth bit for bit, or not be used."""
 from __future__ import annotations
 
 import dataclasses
+import os
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
-from gatedepth import REPO_ROOT
+from gatedepth import REPO_ROOT, fast_graph
 from gatedepth.dataset import read_png10
-from gatedepth.gated_input import INPUT_NAME, GatedInputError, NativeInput, find_library, split_model
+from gatedepth.gated_input import (
+    INPUT_NAME,
+    GatedInputError,
+    InputTables,
+    NativeInput,
+    find_library,
+    read_tables,
+    split_model,
+)
 from gatedepth.gates import default_gates
 from gatedepth.graph_layout import LayoutError, upsampling_in_nhwc
 from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL, ModelDecoder, normalise
@@ -68,7 +78,7 @@ def test_without_the_library_the_upsampling_rewrite_still_runs_and_the_depth_is_
     monkeypatch.setenv("GATEDEPTH_INPUT_LIB", "python")
     dec = ModelDecoder(REALTIME_MODEL, threads=1)
     assert dec.native_input is None and dec.fast_session is not None
-    assert dec.graph_note.startswith("upsampling in NHWC") and "libgdinput.so not found" not in dec.graph_note
+    assert dec.graph_note.startswith("upsampling in NHWC") and "libgdinput.so not found" in dec.graph_note
     fs = random_frame_set((64, 128), seed=9)
     assert np.array_equal(dec.network_depth(fs[:3], fs[3]), shipped_depth(dec, fs[:3], fs[3]))
 
@@ -76,12 +86,12 @@ def test_without_the_library_the_upsampling_rewrite_still_runs_and_the_depth_is_
 def test_a_faster_graph_that_differs_on_the_check_frames_is_not_used(monkeypatch):
     import gatedepth.model_runtime as mr
 
-    def off_by_one_level(data: bytes, opts: object = None):  # noqa: ANN202
-        tables, rest = split_model(data, opts)
+    def off_by_one_level(cut: object, opts: object = None) -> InputTables:
+        tables = read_tables(cut, opts)  # type: ignore[arg-type]
         return dataclasses.replace(tables, level_out=np.minimum(tables.level_out.astype(int) + 1, 255)
-                                   .astype(np.uint8)), rest
+                                   .astype(np.uint8))
 
-    monkeypatch.setattr(mr, "split_model", off_by_one_level)
+    monkeypatch.setattr(mr, "read_tables", off_by_one_level)
     dec = ModelDecoder(REALTIME_MODEL, threads=1)
     assert dec.native_input is None and dec.fast_session is None
     assert "differs from it on a check frame set" in dec.graph_note
@@ -160,3 +170,53 @@ def test_a_service_decodes_on_the_shipped_graph_until_the_faster_one_is_checked(
     assert off.fast_graph_settled.is_set() and off.fast_session is None and "off" in off.graph_note
     with pytest.raises(ValueError, match="fast_graph must be"):
         ModelDecoder(REALTIME_MODEL, fast_graph="later")
+
+
+def test_without_onnx_the_graph_prepared_beside_the_model_runs(tmp_path):
+    """The ECU's slot has onnxruntime but not the onnx package: `make dist` prepares <stem>.fast/
+    (python -m gatedepth.fast_graph) and the decoder reads its tables off it with onnxruntime."""
+    model = tmp_path / REALTIME_MODEL.name
+    shutil.copy(REALTIME_MODEL, model)
+    shutil.copy(REALTIME_MODEL.with_suffix(".json"), model.with_suffix(".json"))
+    assert fast_graph.main([str(model), str(tmp_path)]) == 0
+    assert sorted(p.name for p in (tmp_path / "gated2depth_realtime_int8.fast").iterdir()) == [
+        "fast_graph.json", "graph.onnx", "input_part.onnx"]
+    code = (
+        "import sys; sys.modules['onnx'] = None  # import onnx fails, as in the slot\n"
+        "import numpy as np\n"
+        "from pathlib import Path\n"
+        "from gatedepth.model_runtime import ModelDecoder\n"
+        f"dec = ModelDecoder(Path({str(model)!r}), threads=1)\n"
+        "print(dec.graph_note)\n"
+        "fs = np.random.default_rng(3).integers(0, 1024, (4, 64, 128)).astype(np.uint16)\n"
+        "want = dec.run_network(dec.preprocess(fs[:3], fs[3]))\n"
+        "print(np.array_equal(dec.network_depth(fs[:3], fs[3]), want))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    note, same = out.stdout.strip().splitlines()
+    assert "input transform in" in note and "prepared in gated2depth_realtime_int8.fast/" in note, note
+    assert same == "True"
+
+
+def test_a_prepared_graph_that_is_not_the_models_is_refused(tmp_path, monkeypatch):
+    model = tmp_path / REALTIME_MODEL.name
+    shutil.copy(REALTIME_MODEL, model)
+    shutil.copy(REALTIME_MODEL.with_suffix(".json"), model.with_suffix(".json"))
+
+    def no_onnx(*_: object, **__: object) -> None:
+        raise ImportError("No module named 'onnx'")
+
+    monkeypatch.setattr(fast_graph, "derive", no_onnx)
+    assert "no prepared faster graph" in ModelDecoder(model, threads=1).graph_note
+    folder = fast_graph.save(fast_graph.FastGraph("0" * 64, b"", None, ("x",)), fast_graph.folder_for(model))
+    assert "prepared for model 0000000000000000" in ModelDecoder(model, threads=1).graph_note
+    monkeypatch.undo()
+    fast_graph.prepare(model, tmp_path)
+    monkeypatch.setattr(fast_graph, "derive", no_onnx)
+    blob = bytearray((folder / "graph.onnx").read_bytes())
+    blob[len(blob) // 2] ^= 0xFF
+    (folder / "graph.onnx").write_bytes(bytes(blob))
+    dec = ModelDecoder(model, threads=1)
+    assert "graph.onnx: sha256 differs" in dec.graph_note and dec.fast_session is None

@@ -155,15 +155,19 @@ def matmul_integer_tops() -> float:
 
 
 def decoder_ms(path: Path, frame_sets: list[np.ndarray], repeats: int, threads: int = 0,
-               range_prior: bool = True) -> float:
+               range_prior: bool = True, fast_graph: bool = True) -> float:
     """What the runtime pays per frame set: ModelDecoder.decode (ambient/dark subtraction,
     normalisation, padding, network, crop, clip, the range prior on pixels without laser signal)
-    on raw uint16 images; ``range_prior=False``: the network's answer alone."""
+    on raw uint16 images; ``range_prior=False``: the network's answer alone; ``fast_graph=False``:
+    the graph as shipped instead of its faster equivalent (the same metres, bit for bit)."""
     from gatedepth.gates import default_gates
     from gatedepth.model_runtime import ModelDecoder
 
-    kw = {} if range_prior else {"range_prior": None}
-    dec, gates = ModelDecoder(path, threads=threads, **kw), default_gates()
+    kw: dict = {} if range_prior else {"range_prior": None}
+    dec = ModelDecoder(path, threads=threads, fast_graph="now" if fast_graph else "off", **kw)
+    gates = default_gates()
+    if fast_graph and dec.fast_session is None:
+        print(f"bench: {path.name}: {dec.graph_note}", flush=True)
     return time_ms(lambda z: dec.decode(z[:3], z[3], gates), frame_sets, repeats)
 
 
@@ -190,6 +194,9 @@ def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
         out["ms_decoder_end_to_end"] = decoder_ms(path, frame_sets, repeats)
         out["ms_decoder_end_to_end_1thread"] = decoder_ms(path, frame_sets, repeats, threads=1)
         out["ms_decoder_without_range_prior"] = decoder_ms(path, frame_sets, repeats, range_prior=False)
+        out["ms_decoder_graph_as_shipped"] = decoder_ms(path, frame_sets, repeats, fast_graph=False)
+        out["ms_decoder_graph_as_shipped_1thread"] = decoder_ms(path, frame_sets, repeats, threads=1,
+                                                                fast_graph=False)
     return out
 
 
@@ -238,6 +245,10 @@ def summary_text(r: dict) -> str:
             e2e, e2e1 = m["ms_decoder_end_to_end"], m["ms_decoder_end_to_end_1thread"]
             lines.append(f"{'':9s} runtime decode (raw frames -> metres) {e2e:.0f} ms ({1e3 / e2e:.1f} fps), "
                          f"1 thread {e2e1:.0f} ms ({1e3 / e2e1:.1f} fps)")
+            if "ms_decoder_graph_as_shipped" in m:
+                full, full1 = m["ms_decoder_graph_as_shipped"], m["ms_decoder_graph_as_shipped_1thread"]
+                lines.append(f"{'':9s} the graph as shipped {full:.0f} ms, 1 thread {full1:.0f} ms: the "
+                             f"faster equivalent is {full / e2e:.2f}x ({full1 / e2e1:.2f}x on 1 thread)")
             if "ms_decoder_without_range_prior" in m:
                 bare = m["ms_decoder_without_range_prior"]
                 lines.append(f"{'':9s} without the range prior {bare:.1f} ms: the prior costs "
