@@ -120,8 +120,9 @@ def test_full_bundle_runs_camera_to_depth_on_the_ecu_and_is_confirmed_on_its_dep
     assert trial.marker(f"ECU-DEPTH frames={count + 1}"), trial.text[-3000:]
     assert "State=" in trial.text.split("ECU-DEPTH", 1)[1], "no DepthStatus after the health check"
     # the faster graph prepared by `make dist` (the slot has no onnx), checked on the ECU, took over
-    assert ("serve: decoder graph: input transform in /opt/gatedepth/lib/libgdinput.so, upsampling in NHWC "
-            "(prepared in gated2depth_realtime_int8.fast/) (equal to the graph's") in trial.text, trial.text[-3000:]
+    fast = ("serve: decoder graph: input transform in /opt/gatedepth/lib/libgdinput.so, upsampling in NHWC "
+            "(prepared in gated2depth_realtime_int8.fast/) (equal to the graph's")
+    assert fast in trial.text, trial.text[-3000:]
     out = depth_vm.job_dir / "depth"
     meta = json.loads((out / "depth.json").read_text())
     card = model_card()
