@@ -329,19 +329,21 @@ def test_bundle_manifest_pins_every_file_and_the_signature_covers_it(flash_env: 
 
 def test_the_slot_installs_every_package_the_depth_service_imports(flash_env: FlashEnv):
     """What `gatedepth serve` imports (its modules, the model loaded, python-can's socketcan), as
-    distributions, here on the host: all installed in the slot's site-packages."""
+    distributions, here on the host: all installed in the slot's site-packages. The onnx package is
+    left out as in the slot, where the decoder's faster graph comes prepared by `make dist`."""
     site = flash_env.root / "site-packages"
     if not site.is_dir():
         pytest.skip("full bundles need the real aarch64 gatedd (make firmware ARCH=aarch64)")
     code = (
         "import sys; before = set(sys.modules)  # the interpreter's start-up (site hooks) aside\n"
+        "sys.modules['onnx'] = None  # not in the slot: the faster graph comes prepared (fast_graph)\n"
         "import importlib.metadata as md; from pathlib import Path\n"
         "import gatedepth.commands.serve, gatedepth.depth_service, gatedepth.can.status_sender\n"
         "import can.interfaces.socketcan\n"
         "from gatedepth.decoders import DecoderChooser\n"
         f"assert DecoderChooser.for_model_file(Path({str(MODEL)!r}), 1).model is not None\n"
         "dists = md.packages_distributions()\n"
-        "new = set(sys.modules) - before\n"
+        "new = {m for m in set(sys.modules) - before if sys.modules[m] is not None}\n"
         "print(' '.join(sorted({d for m in new for d in dists.get(m.split('.')[0], [])})))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
