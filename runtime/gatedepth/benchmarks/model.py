@@ -155,20 +155,38 @@ def matmul_integer_tops() -> float:
 
 
 def decoder_ms(path: Path, frame_sets: list[np.ndarray], repeats: int, threads: int = 0,
-               range_prior: bool = True, fast_graph: bool = True) -> float:
+               range_prior: bool = True) -> float:
     """What the runtime pays per frame set: ModelDecoder.decode (ambient/dark subtraction,
     normalisation, padding, network, crop, clip, the range prior on pixels without laser signal)
-    on raw uint16 images; ``range_prior=False``: the network's answer alone; ``fast_graph=False``:
-    the graph as shipped instead of its faster equivalent (the same metres, bit for bit)."""
+    on raw uint16 images; ``range_prior=False``: the network's answer alone."""
     from gatedepth.gates import default_gates
     from gatedepth.model_runtime import ModelDecoder
 
-    kw: dict = {} if range_prior else {"range_prior": None}
-    dec = ModelDecoder(path, threads=threads, fast_graph="now" if fast_graph else "off", **kw)
-    gates = default_gates()
-    if fast_graph and dec.fast_session is None:
-        print(f"bench: {path.name}: {dec.graph_note}", flush=True)
+    kw = {} if range_prior else {"range_prior": None}
+    dec, gates = ModelDecoder(path, threads=threads, **kw), default_gates()
     return time_ms(lambda z: dec.decode(z[:3], z[3], gates), frame_sets, repeats)
+
+
+def fast_and_shipped_ms(path: Path, frame_sets: list[np.ndarray], repeats: int,
+                        threads: int = 0) -> tuple[float, float]:
+    """ModelDecoder.decode with the faster equivalent graph and with the graph as shipped (the same
+    metres, bit for bit), alternating frame by frame so that both see the same machine: medians."""
+    from gatedepth.gates import default_gates
+    from gatedepth.model_runtime import ModelDecoder
+
+    fast = ModelDecoder(path, threads=threads)
+    if fast.fast_session is None:
+        print(f"bench: {path.name}: {fast.graph_note}", flush=True)
+    shipped, gates = ModelDecoder(path, threads=threads, fast_graph="off"), default_gates()
+    times: dict[int, list[float]] = {0: [], 1: []}
+    for k in range(repeats + 1):  # the first of each is the warm-up
+        z = frame_sets[k % len(frame_sets)]
+        for i, dec in enumerate((fast, shipped)):
+            t0 = time.perf_counter()
+            dec.decode(z[:3], z[3], gates)
+            if k:
+                times[i].append(time.perf_counter() - t0)
+    return float(np.median(times[0]) * 1e3), float(np.median(times[1]) * 1e3)
 
 
 def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
@@ -191,12 +209,11 @@ def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
            "int8_conv_tops": 2.0 * macs / (conv_ms * 1e-3) / 1e12 if np.isfinite(conv_ms) else float("nan"),
            "int8_network_tops": 2.0 * macs / (ms8 * 1e-3) / 1e12}
     if frame_sets:
-        out["ms_decoder_end_to_end"] = decoder_ms(path, frame_sets, repeats)
-        out["ms_decoder_end_to_end_1thread"] = decoder_ms(path, frame_sets, repeats, threads=1)
+        both, one = fast_and_shipped_ms(path, frame_sets, repeats), fast_and_shipped_ms(
+            path, frame_sets, repeats, threads=1)
+        out["ms_decoder_end_to_end"], out["ms_decoder_graph_as_shipped"] = both
+        out["ms_decoder_end_to_end_1thread"], out["ms_decoder_graph_as_shipped_1thread"] = one
         out["ms_decoder_without_range_prior"] = decoder_ms(path, frame_sets, repeats, range_prior=False)
-        out["ms_decoder_graph_as_shipped"] = decoder_ms(path, frame_sets, repeats, fast_graph=False)
-        out["ms_decoder_graph_as_shipped_1thread"] = decoder_ms(path, frame_sets, repeats, threads=1,
-                                                                fast_graph=False)
     return out
 
 
