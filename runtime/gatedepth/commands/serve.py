@@ -54,6 +54,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                              f"one per CPU this process may use, at most {MAX_AUTO_LANES})")
     parser.add_argument("--threads", type=int, default=0,
                         help="onnxruntime threads per lane (default 0: the CPUs shared out over the lanes)")
+    parser.add_argument("--graph", choices=("fast", "shipped"), default="fast",
+                        help="fast: the model graph's faster equivalent once checked against it (the same "
+                             "depth bit for bit); shipped: the graph as shipped only (default fast)")
     parser.add_argument("--can-interface", default="none",
                         help="python-can interface for DepthStatus (socketcan, slcan, virtual, ...; "
                              "none = no CAN)")
@@ -126,7 +129,7 @@ def _chooser(args: argparse.Namespace, threads: int) -> DecoderChooser:
     model = args.model if args.model is not None else shipped_model()
     # the faster equivalent graph is built and checked beside the first decodes (see ModelDecoder)
     chooser = DecoderChooser.for_model_file(
-        model, threads, fast_graph="background",
+        model, threads, fast_graph="background" if args.graph == "fast" else "off",
         on_fast_graph=lambda note: print(f"serve: decoder graph: {note}", file=sys.stderr, flush=True))
     if chooser.model is None and args.require_model:
         raise CommandError(f"cannot load the INT8 model ({chooser.why_no_model})")

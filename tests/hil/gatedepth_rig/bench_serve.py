@@ -1,12 +1,14 @@
 """`gatedepth serve` end to end on this host, 1280x720: gatedd in host mode at its 120 Hz sensor rate
 (30 frame sets/s) with the rig's fake camera (fake_camera, constant images: the INT8
 network's cost does not depend on the pixels), `gatedepth serve` with the real-time INT8 model as its
-own process, run twice side by side: one lane with 2 onnxruntime threads (one decode at a time over
-both cores), then the service's default (a lane per core, one thread each, published in order).
+own process, run three times side by side: the graph as shipped on one lane with 2 onnxruntime
+threads (one decode at a time over both cores), the faster equivalent graph on the same lane
+(`serve --graph`), then the service's default (the faster graph, a lane per core, one thread each,
+published in order).
 Figures for each: depth frames decoded per second beside the 30 frame sets/s gatedd publishes,
 exposure -> depth-in-ring latency p50/p99 (start of the set's last exposure to the depth frame's
 publication, one CLOCK_MONOTONIC), the service's CPU (% of one core) and memory (RSS); beside them
-the model's decode alone (same frames and machine, just before), and the ratio of the two rates.
+the model's decode alone (same frames and machine, just before), and the ratios of the rates.
 The machine's load average is reported with them: other jobs share the cores.
 
     python -m gatedepth_rig.bench_serve --out out/bench   # writes OUT/depth_service.json
@@ -44,13 +46,13 @@ def _status_kb(pid: int, key: str) -> int:
     return 0
 
 
-def decode_only_ms(model: Path, n: int = 10, threads: int = 2) -> float:
+def decode_only_ms(model: Path, n: int = 10, threads: int = 2, graph: str = "fast") -> float:
     """Median wall time of ModelDecoder.decode on one fake-camera frame set."""
     import numpy as np
     from gatedepth.gates import default_gates
     from gatedepth.model_runtime import ModelDecoder
 
-    dec = ModelDecoder(model, threads=threads)
+    dec = ModelDecoder(model, threads=threads, fast_graph="now" if graph == "fast" else "off")
     images = np.stack([np.full((720, 1280), 300 + k, np.uint16) for k in range(4)])
     gates = default_gates()
     dec.decode(images[:3], images[3], gates)
@@ -72,13 +74,18 @@ def run(out_dir: Path, seconds: float = SECONDS) -> dict:
         why = f"{GATEDD} not built (make firmware)" if not GATEDD.exists() else "no shipped INT8 model"
         print(f"depth service bench skipped: {why}")
         return {"skipped": why}
-    configs = {"one_lane_2_threads": (1, 2), "default": lanes_and_threads(0, 0)}
-    results = {k: serve_once(model, out_dir / k, lanes, threads, seconds)
-               for k, (lanes, threads) in configs.items()}
-    one, dflt = results["one_lane_2_threads"], results["default"]
-    ratio = dflt["depth_frames_per_s"] / one["depth_frames_per_s"] if one["depth_frames_per_s"] else 0.0
+    configs = {"shipped_graph_one_lane": (1, 2, "shipped"), "one_lane_2_threads": (1, 2, "fast"),
+               "default": (*lanes_and_threads(0, 0), "fast")}
+    results = {k: serve_once(model, out_dir / k, lanes, threads, seconds, graph)
+               for k, (lanes, threads, graph) in configs.items()}
+    old, one, dflt = results["shipped_graph_one_lane"], results["one_lane_2_threads"], results["default"]
+
+    def ratio(a: dict, b: dict) -> float:
+        return a["depth_frames_per_s"] / b["depth_frames_per_s"] if b["depth_frames_per_s"] else 0.0
+
     print(f"depth service end to end, 1280x720, real-time INT8, {seconds:.0f} s each, {os.cpu_count()} CPUs")
-    rows = [("lanes x onnxruntime threads", lambda r: f"{r['lanes']} x {r['threads']}"),
+    rows = [("graph", lambda r: r["graph"]),
+            ("lanes x onnxruntime threads", lambda r: f"{r['lanes']} x {r['threads']}"),
             ("frame sets/s published by gatedd", lambda r: f"{r['frame_sets_published_per_s']:.1f}"),
             ("depth frames/s decoded and published", lambda r: f"{r['depth_frames_per_s']:.1f}"),
             ("model decode alone, ms (one lane)", lambda r: f"{r['decode_only_ms']:.0f}"),
@@ -88,21 +95,23 @@ def run(out_dir: Path, seconds: float = SECONDS) -> dict:
             ("service RSS mean / peak MB", lambda r: f"{r['rss_mb_mean'] or 0:.0f} / {r['rss_mb_peak']:.0f}"),
             ("load average start -> end",
              lambda r: "{:.1f} -> {:.1f}".format(*r["loadavg_1min_start_end"]))]
-    print(f"  {'':<40} {'1 lane, 2 threads':>18} {'default':>18}")
+    print(f"  {'':<40} {'as shipped':>14} {'1 lane':>14} {'default':>14}")
     for label, cell in rows:
-        print(f"  {label:<40} {cell(one):>18} {cell(dflt):>18}")
-    print(f"  {'depth frames/s, default / one lane':<40} {ratio:>37.2f}x")
-    return {**results, "default_over_one_lane": ratio}
+        print(f"  {label:<40} {cell(old):>14} {cell(one):>14} {cell(dflt):>14}")
+    print(f"  {'depth frames/s: default / 1 lane / as shipped':<46} "
+          f"{ratio(dflt, one):.2f}x / {ratio(one, old):.2f}x (default / as shipped {ratio(dflt, old):.2f}x)")
+    return {**results, "default_over_one_lane": ratio(dflt, one), "one_lane_over_shipped": ratio(one, old),
+            "default_over_shipped": ratio(dflt, old)}
 
 
-def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: float) -> dict:
+def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: float, graph: str) -> dict:
     from gatedepth.ring import RingError, RingReader
 
     from gatedepth_rig.fake_camera import FakeCamera
 
     out_dir.mkdir(parents=True, exist_ok=True)
     load_decode = os.getloadavg()[0]
-    decode_ms = decode_only_ms(model, threads=threads)
+    decode_ms = decode_only_ms(model, threads=threads, graph=graph)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         cam = FakeCamera(tmp, name="gd-bench-serve")
@@ -114,7 +123,7 @@ def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: fl
         try:
             cmd = [sys.executable, "-m", "gatedepth", "serve", "--ring", str(ring), "--depth-ring",
                    str(tmp / "dring"), "--model", str(model), "--lanes", str(lanes), "--threads",
-                   str(threads), "--duration", str(WARMUP_S + seconds), "--log-every", "0",
+                   str(threads), "--graph", graph, "--duration", str(WARMUP_S + seconds), "--log-every", "0",
                    "--stats-json", str(stats)]
             serve = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
             time.sleep(WARMUP_S)  # model load, first frame sets
@@ -154,7 +163,8 @@ def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: fl
     lat = np.asarray([x for x, t in zip(s["latency_ms"], s["published_mono_ns"], strict=True)
                       if t0_ns <= t <= t1_ns])  # the measured interval only, not the warm-up
     result = {
-        "resolution": "1280x720", "lanes": lanes, "threads": threads, "model": model.name, "seconds": wall,
+        "resolution": "1280x720", "graph": graph, "lanes": lanes, "threads": threads, "model": model.name,
+        "seconds": wall,
         "frame_sets_published_per_s": (n1 - n0) / wall,
         "depth_frames_per_s": len(lat) / wall if wall > 0 else 0.0,
         "depth_frames_total": s["depth_frames"], "frame_sets_skipped": s["skipped"],
