@@ -17,7 +17,7 @@ With ``lanes`` > 1, :meth:`DepthService.run` decodes that many frame sets at onc
 each into its own copy buffer, and publishes them in the order they were read. On a few cores this
 beats one decode spread over all of them: onnxruntime gains little from a second intra-op thread on
 this network (its full-resolution element-wise steps run on one), while two single-threaded runs
-keep both cores busy. Latency grows by about one decode; throughput by 1.6x on 2 cores (``make bench``).
+keep both cores busy. Each decode takes longer, throughput grows: 1.2-1.3x on 2 cores (``make bench``).
 """
 
 from __future__ import annotations

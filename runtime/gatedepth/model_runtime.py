@@ -200,8 +200,11 @@ class ModelDecoder:
         self.fast_graph_settled = threading.Event()
 
         def settle() -> None:
-            native, fast, note = self._fast_graph(data, opts, ort)
-            self._fast_pair = (fast, native) if fast is not None else None
+            try:
+                native, fast, note = self._fast_graph(data, opts, ort)
+                self._fast_pair = (fast, native) if fast is not None else None
+            except Exception as exc:  # a check frame failing on the graph itself: the self-test's to report
+                note = f"the graph as shipped (the faster one not checked: {exc})"
             self.graph_note = note
             self.fast_graph_settled.set()
             if on_fast_graph is not None:
