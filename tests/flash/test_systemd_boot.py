@@ -5,7 +5,8 @@ One busybox boot installs v3 into slot B (trying); the systemd boot then selects
 initramfs, runs gatedd.service, gatedepth-depth.service and gatedepth-health.service from the
 slot as a vehicle would, and ``systemd/checks.sh`` reports what systemd did: the ordering it
 loaded and logged, the sandbox of the live processes, a SIGKILLed gatedd restarted after
-RestartSec, and the health unit's mark-good. Every test reads that one boot."""
+RestartSec, and the health unit's mark-good. Every test reads that one boot, except the last: a
+second trial, of a slot whose model is broken, rolled back by the same health unit."""
 
 from __future__ import annotations
 
@@ -32,6 +33,8 @@ class SystemdRun:
     boot: Boot
     state_after: dict[str, str]
     slot_a_is_v3: bool = False
+    image: systemd_ecu.SystemdImage | None = None
+    log: Path | None = None
 
     def lines(self, prefix: str) -> list[str]:
         return [m[len(prefix) :].strip() for m in self.boot.markers() if m.startswith(prefix)]
@@ -93,7 +96,7 @@ def run(flash_env: FlashEnv, tmp_path_factory: pytest.TempPathFactory) -> System
     for name in ("checks.sh", "probe.sh"):
         shutil.copy(CHECKS / name, vm.job_dir / name)
     boot = vm.boot(job="sh /mnt/job/checks.sh", timeout=480)
-    result = SystemdRun(boot, {})
+    result = SystemdRun(boot, {}, image=image, log=log)
     health = [t for t, msg in result.journal("health") if "ECU-HEALTH ok" in msg]
     figures = f"health ok at {health[0]:.1f} s of uptime, " if health else ""
     TIMINGS.append(
@@ -253,3 +256,31 @@ def test_rauc_installs_into_the_inactive_slot_through_the_same_boot_state(run: S
     assert "primary=A A=trying B=good attempts=2" in run.one("ECU-RAUC-STATE"), run.one("ECU-RAUC-STATE")
     assert (run.state_after["primary"], run.state_after["A"]) == ("A", "trying")
     assert run.slot_a_is_v3, "slot A does not hold the v3 image after the RAUC install"
+
+
+def test_a_slot_whose_model_is_broken_is_rolled_back_by_the_sandboxed_health_unit(
+    run: SystemdRun, flash_env: FlashEnv, tmp_path: Path
+):
+    """The rollback path of gatedepth-health.service under systemd, with its sandbox: a signed slot
+    whose model is not its card's installs; on trial its depth service refuses the model, the health
+    check fails, the unit marks the slot bad and asks systemd to reboot (exit 2 -> systemctl reboot),
+    and the next boot falls back to slot A."""
+    if not flash_env.path("broken-model.gdb").exists() or run.image is None:
+        pytest.skip("needs the full bundles (the aarch64 gatedd and the depth service's wheels)")
+    ecu_disk = tmp_path / "ecu.img"
+    disk.clone(flash_env.factory_disk, ecu_disk)
+    busybox = Ecu(flash_env.image, ecu_disk, flash_env.bundles, tmp_path / "job-busybox", log=run.log)
+    install = busybox.boot(
+        job="ecu-install --attempts 1 /mnt/bundles/broken-model.gdb && touch /run/gatedepth/reboot")
+    assert install.marker("ECU-INSTALL ok slot=B version=2.1.0-broken-model"), install.markers()
+    t0 = time.monotonic()
+    vm = systemd_ecu.SystemdEcu(run.image.ecu, ecu_disk, flash_env.bundles, tmp_path / "job", log=run.log,
+                                root=run.image.root)
+    trial = vm.boot(timeout=480)  # no job: the boot ends only by the health unit's reboot request
+    TIMINGS.append((f"systemd trial of a broken model to the health unit's reboot ({trial.wall_s:.0f} s)",
+                    time.monotonic() - t0))
+    assert not trial.timed_out, "the health unit did not reboot the ECU:\n" + trial.text[-4000:]
+    state = disk.read_state(ecu_disk, disk.Layout())
+    assert state is not None and (state["primary"], state["A"], state["B"]) == ("A", "good", "bad"), state
+    after = busybox.boot(job="ecu-verify-slot")
+    assert after.marker("ECU-BOOT slot=A mode=fallback"), after.markers()
