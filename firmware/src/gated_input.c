@@ -53,11 +53,23 @@ static inline size_t block_at(size_t base, size_t pixels) { return pixels - base
 
 size_t gd_gated_input_tables_size(void) { return sizeof(struct gd_input_tables); }
 
-void gd_gated_input_ratio_table(const struct gd_input_tables *t, uint8_t *table)
+/* Scales positive, zero points and the NaN code bytes: every table index stays in 0..255. */
+static int tables_ok(const struct gd_input_tables *t)
 {
+	return t != NULL && t->sum_scale > 0.0f && t->ratio_scale > 0.0f && t->sum_zero >= 0 && t->sum_zero <= 255 &&
+	       t->ratio_zero >= 0 && t->ratio_zero <= 255 && t->ratio_nan >= 0 && t->ratio_nan <= 255;
+}
+
+int gd_gated_input_ratio_table(const struct gd_input_tables *t, uint8_t *table)
+{
+	if (!tables_ok(t) || table == NULL) {
+		errno = EINVAL;
+		return -1;
+	}
 	for (int32_t q = 0; q < 256; q++)
 		for (int32_t d = 0; d < GD_INPUT_LEVELS; d++)
 			table[q * GD_INPUT_LEVELS + d] = ratio_byte(t, level_of((float)d), q);
+	return 0;
 }
 
 static void general(const uint16_t *slices, const uint16_t *ambient, size_t pixels, const float dark[4],
@@ -135,8 +147,7 @@ static void whole_dark(const uint16_t *slices, const uint16_t *ambient, size_t p
 int gd_gated_input(const uint16_t *slices, const uint16_t *ambient, size_t pixels, const float dark[4],
 		   const struct gd_input_tables *t, const uint8_t *ratio_table, uint8_t *out)
 {
-	if (slices == NULL || dark == NULL || t == NULL || out == NULL || pixels == 0 ||
-	    !(t->sum_scale > 0.0f) || !(t->ratio_scale > 0.0f) || t->ratio_nan < 0 || t->ratio_nan > 255) {
+	if (slices == NULL || dark == NULL || out == NULL || pixels == 0 || !tables_ok(t)) {
 		errno = EINVAL;
 		return -1;
 	}

@@ -40,7 +40,7 @@ static void test_worked_pixels(void **state)
 	const uint8_t want[3][4] = {{255, 0, 0, 155}, {7, 7, 7, 255}, {0, 255, 0, 205}};
 	uint8_t *table = malloc(256 * GD_INPUT_LEVELS);
 	assert_non_null(table);
-	gd_gated_input_ratio_table(&t, table);
+	assert_int_equal(gd_gated_input_ratio_table(&t, table), 0);
 	for (int path = 0; path < 2; path++) {
 		uint8_t out[3 * 4];
 		assert_int_equal(gd_gated_input(slices, NULL, 3, dark, &t, path ? table : NULL, out), 0);
@@ -69,7 +69,7 @@ static void test_table_path_equals_general_path(void **state)
 	}
 	for (int i = 0; i < N; i++)
 		ambient[i] = (uint16_t)(i % 300);
-	gd_gated_input_ratio_table(&t, table);
+	assert_int_equal(gd_gated_input_ratio_table(&t, table), 0);
 	for (int with_ambient = 0; with_ambient < 2; with_ambient++) {
 		const uint16_t *amb = with_ambient ? ambient : NULL;
 		assert_int_equal(gd_gated_input(slices, amb, N, dark, &t, NULL, a), 0);
@@ -103,6 +103,11 @@ static void test_bad_arguments_are_einval(void **state)
 	t.ratio_nan = 256;
 	assert_int_equal(gd_gated_input(slices, NULL, 1, dark, &t, NULL, out), -1);
 	simple_tables(&t);
+	t.ratio_zero = -1;
+	assert_int_equal(gd_gated_input(slices, NULL, 1, dark, &t, NULL, out), -1);
+	assert_int_equal(gd_gated_input_ratio_table(&t, table), -1);
+	simple_tables(&t);
+	assert_int_equal(gd_gated_input_ratio_table(NULL, table), -1);
 	errno = 0;
 	assert_int_equal(gd_gated_input(slices, NULL, 1, half, &t, table, out), -1); /* table needs whole DN */
 	assert_int_equal(errno, EINVAL);

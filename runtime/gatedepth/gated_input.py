@@ -96,7 +96,8 @@ def _load_library(path: Path) -> ctypes.CDLL:
         vp = ctypes.c_void_p
         lib.gd_gated_input.argtypes = [vp, vp, ctypes.c_size_t, vp, vp, vp, vp]
         lib.gd_gated_input.restype = ctypes.c_int
-        lib.gd_gated_input_ratio_table.argtypes, lib.gd_gated_input_ratio_table.restype = [vp, vp], None
+        lib.gd_gated_input_ratio_table.argtypes = [vp, vp]
+        lib.gd_gated_input_ratio_table.restype = ctypes.c_int
     except (OSError, AttributeError) as exc:
         raise GatedInputError(f"{path}: not a usable {LIB_NAME} ({exc})") from exc
     size = lib.gd_gated_input_tables_size()
@@ -120,7 +121,10 @@ class NativeInput:
         self._ratio_table = None  # whole-number dark levels (the camera's): ratios by table lookup
         if all(float(x).is_integer() and abs(x) < 65536 for x in self._dark):
             self._ratio_table = np.empty(256 * LEVELS, dtype=np.uint8)
-            self.lib.gd_gated_input_ratio_table(ctypes.addressof(self._tables), self._ratio_table.ctypes.data)
+            if self.lib.gd_gated_input_ratio_table(ctypes.addressof(self._tables),
+                                                   self._ratio_table.ctypes.data) != 0:
+                raise GatedInputError("gd_gated_input_ratio_table: the tables are not valid (a scale that "
+                                      "is not positive, or a zero point outside 0..255)")
 
     def __call__(self, slices: np.ndarray, ambient: np.ndarray | None) -> np.ndarray:
         s = np.ascontiguousarray(slices, dtype=np.uint16)
@@ -139,8 +143,8 @@ class NativeInput:
                                      out.ctypes.data)
         if rc != 0:
             err = ctypes.get_errno()
-            why = (" (no pixels, a scale that is not positive, or dark levels not whole numbers with the "
-                   "ratio table)") if err == errno.EINVAL else ""
+            why = (" (no pixels, a scale that is not positive, a zero point outside 0..255, or dark levels "
+                   "not whole numbers with the ratio table)") if err == errno.EINVAL else ""
             raise GatedInputError(f"gd_gated_input: {os.strerror(err) if err else 'failed'}{why}")
         return out
 

@@ -144,7 +144,10 @@ def test_a_graph_that_does_not_start_with_the_transform_is_not_split():
 
 def test_bad_tables_and_frames_are_named():
     tables, _ = split_model(REALTIME_MODEL.read_bytes())
-    broken = NativeInput(dataclasses.replace(tables, sum_scale=0.0), (87.0, 70.0, 87.0), find_library())
+    bad = dataclasses.replace(tables, sum_scale=0.0)
+    with pytest.raises(GatedInputError, match="gd_gated_input_ratio_table: the tables are not valid"):
+        NativeInput(bad, (87.0, 70.0, 87.0), find_library())  # whole dark levels: the ratio table
+    broken = NativeInput(bad, (87.5, 70.0, 87.0), find_library())  # the general path
     fs = random_frame_set((8, 8), seed=12)
     with pytest.raises(GatedInputError, match="gd_gated_input: Invalid argument"):
         broken(fs[:3], fs[3])

@@ -42,9 +42,9 @@ size_t gd_gated_input_tables_size(void);
  * Where every dark level is a whole number, a slice pixel's normalised value is one of
  * GD_INPUT_LEVELS (its DN above dark, 0..1023), and its output byte depends only on that and the
  * quantised sum. Fills table[q * GD_INPUT_LEVELS + d] (256 * GD_INPUT_LEVELS bytes) with it, using
- * the same operations as the general path.
+ * the same operations as the general path. 0, or -1 with errno = EINVAL for bad tables (below).
  */
-void gd_gated_input_ratio_table(const struct gd_input_tables *t, uint8_t *table);
+int gd_gated_input_ratio_table(const struct gd_input_tables *t, uint8_t *table);
 
 /*
  * slices: 3 planes of `pixels` uint16 values each, one after the other; ambient: one plane, or NULL
@@ -52,8 +52,8 @@ void gd_gated_input_ratio_table(const struct gd_input_tables *t, uint8_t *table)
  * ambient exposure. ratio_table: gd_gated_input_ratio_table's, or NULL for the general path (any
  * dark levels). out: 4 bytes per pixel, pixel after pixel (NHWC: the layout onnxruntime's int8
  * convolutions read, so the graph needs no transpose in front of them). 0, or -1 with errno = EINVAL for a NULL
- * pointer, no pixels, a scale that is not positive, or a ratio table with dark levels that are
- * not whole numbers.
+ * pointer, no pixels, a scale that is not positive, a zero point or NaN code outside 0..255, or a
+ * ratio table with dark levels that are not whole numbers.
  */
 int gd_gated_input(const uint16_t *slices, const uint16_t *ambient, size_t pixels, const float dark[4],
 		   const struct gd_input_tables *t, const uint8_t *ratio_table, uint8_t *out);
