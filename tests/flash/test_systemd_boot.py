@@ -263,8 +263,8 @@ def test_a_slot_whose_model_is_broken_is_rolled_back_by_the_sandboxed_health_uni
 ):
     """The rollback path of gatedepth-health.service under systemd, with its sandbox: a signed slot
     whose model is not its card's installs; on trial its depth service refuses the model, the health
-    check fails, the unit marks the slot bad and asks systemd to reboot (exit 2 -> systemctl reboot),
-    and the next boot falls back to slot A."""
+    check fails and the unit asks systemd to reboot (exit 2 -> systemctl reboot) without marking the
+    slot good, and the next boot falls back to slot A and marks B bad."""
     if not flash_env.path("broken-model.gdb").exists() or run.image is None:
         pytest.skip("needs the full bundles (the aarch64 gatedd and the depth service's wheels)")
     ecu_disk = tmp_path / "ecu.img"
@@ -280,7 +280,11 @@ def test_a_slot_whose_model_is_broken_is_rolled_back_by_the_sandboxed_health_uni
     TIMINGS.append((f"systemd trial of a broken model to the health unit's reboot ({trial.wall_s:.0f} s)",
                     time.monotonic() - t0))
     assert not trial.timed_out, "the health unit did not reboot the ECU:\n" + trial.text[-4000:]
+    assert trial.marker("ECU-BOOT slot=B mode=trying"), trial.markers()
+    state = disk.read_state(ecu_disk, disk.Layout())  # its one attempt spent, never marked good
+    assert state is not None, "no valid boot-state copy on the disk"
+    assert (state["primary"], state["B"], state["attempts"]) == ("B", "trying", "0"), state
+    after = busybox.boot(job="ecu-verify-slot")  # the initramfs falls back and marks B bad
+    assert after.marker("ECU-BOOT slot=A mode=fallback"), after.markers()
     state = disk.read_state(ecu_disk, disk.Layout())
     assert state is not None and (state["primary"], state["A"], state["B"]) == ("A", "good", "bad"), state
-    after = busybox.boot(job="ecu-verify-slot")
-    assert after.marker("ECU-BOOT slot=A mode=fallback"), after.markers()
