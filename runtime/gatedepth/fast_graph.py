@@ -21,12 +21,12 @@ the target, bit for bit (:class:`gatedepth.model_runtime.ModelDecoder`).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gatedepth.card_file import sha256_of
 from gatedepth.gated_input import GatedInputError, InputCut, cut_model
 from gatedepth.graph_layout import LayoutError, upsampling_in_nhwc
 
@@ -43,7 +43,7 @@ class FastGraphError(RuntimeError):
 class FastGraph:
     model_sha256: str
     graph: bytes  # input "gated_u8" (N, H, W, 4) uint8 where ``cut`` is set, else the model's own
-    cut: InputCut | None  # its ``rest`` is the cut before the upsampling rewrite (``graph`` is after)
+    cut: InputCut | None
     done: tuple[str, ...]
     not_done: tuple[str, ...] = field(default=())
 
@@ -57,8 +57,7 @@ def derive(model_bytes: bytes, cut_input: bool = True) -> FastGraph:
     cut, graph = None, model_bytes
     if cut_input:
         try:
-            cut = cut_model(model_bytes)
-            graph = cut.rest
+            cut, graph = cut_model(model_bytes)
             done.append(INPUT_CUT)
         except GatedInputError as exc:
             not_done.append(str(exc))
@@ -69,7 +68,7 @@ def derive(model_bytes: bytes, cut_input: bool = True) -> FastGraph:
         not_done.append(str(exc))
     if not done:
         raise FastGraphError("; ".join(not_done))
-    return FastGraph(hashlib.sha256(model_bytes).hexdigest(), graph, cut, tuple(done), tuple(not_done))
+    return FastGraph(sha256_of(model_bytes), graph, cut, tuple(done), tuple(not_done))
 
 
 def folder_for(model_path: Path) -> Path:
@@ -86,7 +85,7 @@ def save(fg: FastGraph, folder: Path) -> Path:
                          "ratio_scale": fg.cut.ratio_scale, "ratio_zero": fg.cut.ratio_zero}
     for name, data in files.items():
         (folder / name).write_bytes(data)
-    meta["files"] = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+    meta["files"] = {name: sha256_of(data) for name, data in files.items()}
     (folder / "fast_graph.json").write_text(json.dumps(meta, indent=1) + "\n")
     return folder
 
@@ -107,13 +106,13 @@ def load(folder: Path, model_sha256: str) -> FastGraph:
         data = {}
         for name, digest in meta["files"].items():
             blob = (folder / name).read_bytes()
-            if hashlib.sha256(blob).hexdigest() != digest:
+            if sha256_of(blob) != digest:
                 raise FastGraphError(f"{folder / name}: sha256 differs from {meta_path.name}")
             data[name] = blob
         cut = None
         if meta["input"] is not None:
             q = meta["input"]
-            cut = InputCut(part=data["input_part.onnx"], rest=b"", sum_scale=float(q["sum_scale"]),
+            cut = InputCut(part=data["input_part.onnx"], sum_scale=float(q["sum_scale"]),
                            sum_zero=int(q["sum_zero"]), ratio_scale=float(q["ratio_scale"]),
                            ratio_zero=int(q["ratio_zero"]))
         return FastGraph(model_sha256, data["graph.onnx"], cut, tuple(meta["done"]))

@@ -74,10 +74,9 @@ class InputCut:
     """The input transform cut out of a model: ``part`` (inputs ``sum_q`` (N,1,H,W) and ``ratio_q``
     (N,3,H,W) uint8, ``nan`` (n) float32; outputs ``cat`` (N,4,H,W) uint8, ``divisor`` (N,1,H,W)
     float32, ``nan_q`` (n) uint8: every step after the two per-pixel quantisations, and the ratios'
-    quantiser) and ``rest`` (the network from the first convolution's tensor, input ``gated_u8``)."""
+    quantiser) and the two quantisations' parameters."""
 
     part: bytes
-    rest: bytes
     sum_scale: float
     sum_zero: int
     ratio_scale: float
@@ -179,9 +178,11 @@ def _model_of(model, nodes: list, inputs: list, outputs: list, extra: list | Non
     return part.SerializeToString()
 
 
-def cut_model(model_bytes: bytes) -> InputCut:
-    """The model's input transform cut out of its graph (needs the onnx package); GatedInputError
-    if the graph does not start with that transform."""
+def cut_model(model_bytes: bytes) -> tuple[InputCut, bytes]:
+    """The model's input transform cut out of its graph, and the rest of the graph (input
+    ``gated_u8``, (N, H, W, 4) uint8, transposed to the graph's NCHW by its first node, which
+    onnxruntime cancels against its own transpose in front of the NHWC int8 convolution). Needs the
+    onnx package; GatedInputError if the graph does not start with that transform."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
@@ -262,8 +263,9 @@ def cut_model(model_bytes: bytes) -> InputCut:
         raise GatedInputError("input transform not found: the network reads the raw input past it")
     rest_model = _model_of(model, rest, [helper.make_tensor_value_info(INPUT_NAME, u8, ["N", "H", "W", 4])],
                            list(g.output))
-    return InputCut(part=part, rest=rest_model, sum_scale=scalar(q_sum.input[1]), sum_zero=zero_point(q_sum),
-                    ratio_scale=ratio_scale, ratio_zero=ratio_zero)
+    cut = InputCut(part=part, sum_scale=scalar(q_sum.input[1]), sum_zero=zero_point(q_sum),
+                   ratio_scale=ratio_scale, ratio_zero=ratio_zero)
+    return cut, rest_model
 
 
 def read_tables(cut: InputCut, session_options: object = None) -> InputTables:
@@ -292,10 +294,3 @@ def read_tables(cut: InputCut, session_options: object = None) -> InputTables:
         ratio_zero=cut.ratio_zero, ratio_nan=int(out_nan[0]), divisor=div_values[0].copy(),
         ratio_out=per_value[0, 0].copy(), level_out=per_value[3, 0].copy())
 
-
-def split_model(model_bytes: bytes, session_options: object = None) -> tuple[InputTables, bytes]:
-    """The tables of the model's input transform and the rest of its graph (input ``gated_u8``,
-    (N, H, W, 4) uint8, transposed to the graph's NCHW by its first node, which onnxruntime cancels
-    against its own transpose in front of the NHWC int8 convolution)."""
-    cut = cut_model(model_bytes)
-    return read_tables(cut, session_options), cut.rest

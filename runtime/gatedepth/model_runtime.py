@@ -77,13 +77,14 @@ def normalise(slices: np.ndarray, ambient: np.ndarray | None, dark_levels: np.nd
     return np.clip(x, -0.1, 1.0, out=x)
 
 
-def pad_to_stride(x: np.ndarray, stride: int) -> np.ndarray:
-    """Pad (..., H, W) at the bottom/right by edge replication to a multiple of ``stride``."""
-    h, w = x.shape[-2:]
-    ph, pw = (-h) % stride, (-w) % stride
-    if ph == 0 and pw == 0:
+def pad_to_stride(x: np.ndarray, stride: int, axes: tuple[int, int] = (-2, -1)) -> np.ndarray:
+    """Pad the H and W ``axes`` (default (..., H, W)) at the bottom/right by edge replication to a
+    multiple of ``stride``."""
+    pad = [(0, 0)] * x.ndim
+    for a in axes:
+        pad[a] = (0, (-x.shape[a]) % stride)
+    if not any(after for _, after in pad):
         return x
-    pad = [(0, 0)] * (x.ndim - 2) + [(0, ph), (0, pw)]
     return np.pad(x, pad, mode="edge")
 
 
@@ -272,10 +273,7 @@ class ModelDecoder:
         if native is None:
             x = self.preprocess(slices, ambient)
         else:  # (1, H', W', 4) uint8, padded like preprocess() (edge; the transform is per pixel)
-            x = native(slices, ambient)
-            h, w = x.shape[:2]
-            ph, pw = (-h) % self.stride, (-w) % self.stride
-            x = (np.pad(x, [(0, ph), (0, pw), (0, 0)], mode="edge") if ph or pw else x)[None]
+            x = pad_to_stride(native(slices, ambient), self.stride, axes=(0, 1))[None]
         name = INPUT_NAME if native is not None else self.input_name
         return session.run(None, {name: x})[0]  # type: ignore[attr-defined]
 

@@ -21,9 +21,9 @@ from gatedepth.gated_input import (
     GatedInputError,
     InputTables,
     NativeInput,
+    cut_model,
     find_library,
     read_tables,
-    split_model,
 )
 from gatedepth.gates import default_gates
 from gatedepth.graph_layout import LayoutError, upsampling_in_nhwc
@@ -103,7 +103,8 @@ def test_a_faster_graph_that_differs_on_the_check_frames_is_not_used(monkeypatch
 
 def test_dark_levels_that_are_not_whole_numbers_take_the_general_path_and_agree():
     data = REALTIME_MODEL.read_bytes()
-    tables, rest = split_model(data)
+    cut, rest = cut_model(data)
+    tables = read_tables(cut)
     full = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
     cut = ort.InferenceSession(rest, providers=["CPUExecutionProvider"])
     dark = (87.5, 70.25, 86.75, 87.5)
@@ -131,19 +132,19 @@ def test_a_graph_that_does_not_start_with_the_transform_is_not_split():
     model = onnx.load_from_string(data)
     clip = next(n for n in model.graph.node if n.op_type == "Clip")
     with pytest.raises(GatedInputError, match=r"the first Clip is not max\(x, 0\)"):
-        split_model(_with_initializer(data, clip.input[1], np.array(0.1, np.float32)))
+        cut_model(_with_initializer(data, clip.input[1], np.array(0.1, np.float32)))
     tiny = helper.make_model(helper.make_graph(
         [helper.make_node("Identity", ["slices"], ["depth"])], "g",
         [helper.make_tensor_value_info("slices", onnx.TensorProto.FLOAT, [1, 3, 4, 4])],
         [helper.make_tensor_value_info("depth", onnx.TensorProto.FLOAT, [1, 3, 4, 4])]))
     with pytest.raises(GatedInputError, match="0 Clip nodes read 'slices'"):
-        split_model(tiny.SerializeToString())
+        cut_model(tiny.SerializeToString())
     with pytest.raises(LayoutError, match="no DepthToSpace"):
         upsampling_in_nhwc(tiny.SerializeToString())
 
 
 def test_bad_tables_and_frames_are_named():
-    tables, _ = split_model(REALTIME_MODEL.read_bytes())
+    tables = read_tables(cut_model(REALTIME_MODEL.read_bytes())[0])
     bad = dataclasses.replace(tables, sum_scale=0.0)
     with pytest.raises(GatedInputError, match="gd_gated_input_ratio_table: the tables are not valid"):
         NativeInput(bad, (87.0, 70.0, 87.0), find_library())  # whole dark levels: the ratio table
