@@ -37,6 +37,7 @@ from gatedepth.metrics import (
     format_table,
 )
 from gatedepth.model_runtime import FULL_SCALE_DN, normalise, pad_to_stride, sha256_of
+from gatedepth.ort_options import session_options
 from gatedepth.profiles import profiles_for
 from gatedepth.range_prior import RANGE_PRIOR, RangePrior
 from gatedepth.visualize import colorize_depth, error_map, gray10, write_png
@@ -60,8 +61,7 @@ HIL_DRIVE = REPO_ROOT / "tests" / "data" / "hil_drive.json"
 
 def session(path: Path) -> ort.InferenceSession:
     # One thread: on a shared box a spinning 2-thread pool was several times slower (see trainer threads).
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 1
+    opts = session_options(threads=1)  # exact INT8, as the runtime and the ECU run it
     return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
 
 

@@ -162,13 +162,17 @@ class ModelDecoder:
         A corrupt prior is refused; a missing one, or one built for another calibration, means the
         network alone (``range_prior_note`` says why).
         ``fast_graph``: build the faster equivalent graph (:meth:`network_depth`) "now", in the
-        "background" (a service: it decodes on the graph as shipped until the faster one is checked;
-        importing onnx alone takes 0.6 s on the host, far longer on an emulated ECU), or "off".
-        ``on_fast_graph`` is called with ``graph_note`` once that is settled."""
+        "background" (it decodes on the graph as shipped until the faster one is checked; importing
+        onnx alone takes 0.6 s on the host, far longer on an emulated ECU), "deferred" (in the
+        background once :meth:`start_fast_graph` is called: a service answers with its first depth
+        frame before it spends a core on this), or "off". ``on_fast_graph`` is called with
+        ``graph_note`` once that is settled."""
         import onnxruntime as ort
 
-        if fast_graph not in ("now", "background", "off"):
-            raise ValueError(f"fast_graph must be now, background or off, got {fast_graph!r}")
+        from gatedepth.ort_options import session_options
+
+        if fast_graph not in ("now", "background", "deferred", "off"):
+            raise ValueError(f"fast_graph must be now, background, deferred or off, got {fast_graph!r}")
 
         self.model_path = Path(model_path) if model_path is not None else DEFAULT_MODEL
         self.card = ModelCard.load(card_path_for(self.model_path))
@@ -182,12 +186,7 @@ class ModelDecoder:
                 f"{self.model_path}: sha256 {digest} does not match its model card "
                 f"{card_path_for(self.model_path).name} ({self.card.sha256}); the file is corrupt or "
                 "was replaced without a new card — refusing to load it")
-        opts = ort.SessionOptions()
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        if threads:
-            opts.intra_op_num_threads = threads
-        if not spin:
-            opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        opts = session_options(threads, spin)  # exact INT8 on every CPU (gatedepth.ort_options)
         try:
             self.session = ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types
@@ -197,7 +196,7 @@ class ModelDecoder:
         # (session, C input or None), set once and whole: lanes read it without a lock
         self._fast_pair: tuple[object, NativeInput | None] | None = None
         self.graph_note = "the graph as shipped (" + ("faster graph off)" if fast_graph == "off" else
-                                                       "the faster graph is being built)")
+                                                       "the faster graph is not built yet)")
         self.fast_graph_settled = threading.Event()
 
         def settle() -> None:
@@ -211,12 +210,20 @@ class ModelDecoder:
             if on_fast_graph is not None:
                 on_fast_graph(note)
 
+        self._settle: Callable[[], None] | None = settle if fast_graph in ("background", "deferred") else None
         if fast_graph == "now":
             settle()
         elif fast_graph == "background":
-            threading.Thread(target=settle, name="fast-graph", daemon=True).start()
-        else:
+            self.start_fast_graph()
+        elif fast_graph == "off":
             self.fast_graph_settled.set()
+
+    def start_fast_graph(self) -> None:
+        """Start building and checking the faster graph in a background thread (once; a no-op when
+        it was built at load, is off, or has started)."""
+        settle, self._settle = self._settle, None
+        if settle is not None:
+            threading.Thread(target=settle, name="fast-graph", daemon=True).start()
 
     @property
     def native_input(self) -> NativeInput | None:

@@ -176,6 +176,24 @@ def test_a_service_decodes_on_the_shipped_graph_until_the_faster_one_is_checked(
         ModelDecoder(REALTIME_MODEL, fast_graph="later")
 
 
+def test_a_deferred_faster_graph_is_built_only_once_started():
+    """A service's first depth frame comes before the faster graph's build (serve starts it then)."""
+    notes: list[str] = []
+    dec = ModelDecoder(REALTIME_MODEL, threads=1, fast_graph="deferred", on_fast_graph=notes.append)
+    fs = random_frame_set((64, 128), seed=14)
+    want = shipped_depth(dec, fs[:3], fs[3])
+    assert not dec.fast_graph_settled.wait(1.0) and dec.fast_session is None and notes == []
+    assert "not built yet" in dec.graph_note
+    dec.start_fast_graph()
+    dec.start_fast_graph()  # once only
+    assert dec.fast_graph_settled.wait(60)
+    assert notes == [dec.graph_note] and dec.fast_session is not None
+    assert np.array_equal(dec.network_depth(fs[:3], fs[3]), want)
+    now = ModelDecoder(REALTIME_MODEL, threads=1, fast_graph="now")
+    now.start_fast_graph()  # built at load: nothing to start
+    assert now.fast_graph_settled.is_set() and now.fast_session is not None
+
+
 def test_without_onnx_the_graph_prepared_beside_the_model_runs(tmp_path):
     """The ECU's slot has onnxruntime but not the onnx package: `make dist` prepares <stem>.fast/
     (python -m gatedepth.fast_graph) and the decoder reads its tables off it with onnxruntime."""

@@ -20,6 +20,7 @@ import onnxruntime as ort
 from onnx import helper, numpy_helper
 
 from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL, normalise
+from gatedepth.ort_options import cpu_has_vnni, session_options
 
 NEEDS_FRAME_SETS = True  # run(out_dir, frame_sets)
 H, W = 720, 1280
@@ -100,10 +101,9 @@ def conv_macs(model: onnx.ModelProto, h: int = H, w: int = W) -> int:
     return int(total)
 
 
-def session(model: bytes | str, profile: bool = False, threads: int = 0) -> ort.InferenceSession:
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+def session(model: bytes | str, profile: bool = False, threads: int = 0,
+            exact_int8: bool = True) -> ort.InferenceSession:
+    opts = session_options(threads, exact_int8=exact_int8)
     opts.enable_profiling = profile
     return ort.InferenceSession(model, sess_options=opts, providers=["CPUExecutionProvider"])
 
@@ -201,9 +201,14 @@ def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
     # One thread as well: on a busy 2-core box the spinning 2-thread pool can be the slower one.
     s8_1 = session(int8_bytes, threads=1)
     ms8_1 = time_ms(lambda x: s8_1.run(None, {name: x}), frames, repeats)
+    # onnxruntime's default, whose u8s8 kernels saturate on x86 without VNNI (gatedepth.ort_options)
+    s8_sat = session(int8_bytes, exact_int8=False)
+    ms8_sat = time_ms(lambda x: s8_sat.run(None, {name: x}), frames, repeats)
+    sat_err = float(np.abs(s8_sat.run(None, {name: frames[0]})[0] - s8.run(None, {name: frames[0]})[0]).max())
     macs = conv_macs(fp32_model, *frames[0].shape[2:])
     conv_ms = conv_time_ms(int8_bytes, frames[0])
     out = {"model": path.name, "ms_onnxruntime_int8": ms8, "ms_onnxruntime_int8_1thread": ms8_1,
+           "ms_onnxruntime_int8_saturating": ms8_sat, "saturating_max_abs_diff_m": sat_err,
            "ms_onnxruntime_fp32": ms32, "fps_int8": 1e3 / ms8, "int8_speedup_vs_ort_fp32": ms32 / ms8,
            "conv_gmacs_per_frame": macs / 1e9, "int8_conv_ms": conv_ms,
            "int8_conv_tops": 2.0 * macs / (conv_ms * 1e-3) / 1e12 if np.isfinite(conv_ms) else float("nan"),
@@ -232,6 +237,7 @@ def run(out_dir: Path, frame_sets: list[np.ndarray]) -> dict:
         print(f"bench model {key}: {path.name}", flush=True)
         result[key] = bench_model(path, frames, repeats, frame_sets)
     result["matmulinteger_tops"] = matmul_integer_tops()
+    result["cpu_vnni"] = cpu_has_vnni()
     for key in ("paper", "realtime"):
         if isinstance(result.get(key), dict):
             m = result[key]
@@ -258,6 +264,10 @@ def summary_text(r: dict) -> str:
                      f"{m['int8_speedup_vs_ort_fp32']:.2f}x")
         lines.append(f"{'':9s} ORT INT8 on 1 thread {m['ms_onnxruntime_int8_1thread']:.0f} ms "
                      f"({1e3 / m['ms_onnxruntime_int8_1thread']:.1f} fps)")
+        lines.append(f"{'':9s} ORT INT8 without the exact-INT8 key {m['ms_onnxruntime_int8_saturating']:.0f} "
+                     f"ms: exact costs {m['ms_onnxruntime_int8'] / m['ms_onnxruntime_int8_saturating']:.2f}x "
+                     f"here (CPU VNNI: {r.get('cpu_vnni')}); the depth differs by up to "
+                     f"{m['saturating_max_abs_diff_m']:.2f} m")
         if "ms_decoder_end_to_end" in m:
             e2e, e2e1 = m["ms_decoder_end_to_end"], m["ms_decoder_end_to_end_1thread"]
             lines.append(f"{'':9s} runtime decode (raw frames -> metres) {e2e:.0f} ms ({1e3 / e2e:.1f} fps), "

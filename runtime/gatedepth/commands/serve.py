@@ -127,9 +127,9 @@ def _chooser(args: argparse.Namespace, threads: int) -> DecoderChooser:
     if args.model is not None and not args.model.exists() and args.require_model:
         raise CommandError(f"--model {args.model}: no such file")
     model = args.model if args.model is not None else shipped_model()
-    # the faster equivalent graph is built and checked beside the first decodes (see ModelDecoder)
+    # the faster equivalent graph is built and checked once the first depth frame is out (_serve)
     chooser = DecoderChooser.for_model_file(
-        model, threads, fast_graph="background" if args.graph == "fast" else "off",
+        model, threads, fast_graph="deferred" if args.graph == "fast" else "off",
         on_fast_graph=lambda note: print(f"serve: decoder graph: {note}", file=sys.stderr, flush=True))
     if chooser.model is None and args.require_model:
         raise CommandError(f"cannot load the INT8 model ({chooser.why_no_model})")
@@ -176,15 +176,19 @@ def _open_view(args: argparse.Namespace) -> FoxgloveView | None:
         raise CommandError(str(exc)) from exc
 
 
-def _on_result(log: _Log, view: FoxgloveView | None) -> Callable[[Decoded], None]:
-    if view is None:
-        return log
+def _on_result(log: _Log, view: FoxgloveView | None, chooser: DecoderChooser) -> Callable[[Decoded], None]:
+    # The faster graph's build and check cost start-up time that, on a single slow core (the
+    # emulated ECU), delays the first depth frame past the health check's bound: it starts after it.
+    start_fast_graph = getattr(chooser.model, "start_fast_graph", None)
 
-    def both(r: Decoded) -> None:
+    def each(r: Decoded) -> None:
         log(r)
-        view.submit(r.fs.gated, r.depth, r.confidence, r.fs.vehicle_time_ns or time.time_ns())
+        if view is not None:
+            view.submit(r.fs.gated, r.depth, r.confidence, r.fs.vehicle_time_ns or time.time_ns())
+        if start_fast_graph is not None:
+            start_fast_graph()
 
-    return both
+    return each
 
 
 def run(args: argparse.Namespace) -> int:
@@ -247,7 +251,8 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
           flush=True)
     log = _Log(service, args.log_every)
     try:
-        service.run(lambda: stop.is_set() or time.monotonic() >= end, _on_result(log, view), args.max_frames)
+        service.run(lambda: stop.is_set() or time.monotonic() >= end, _on_result(log, view, chooser),
+                    args.max_frames)
     finally:
         if view is not None:
             view.close()

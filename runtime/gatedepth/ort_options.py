@@ -1,0 +1,47 @@
+"""The onnxruntime session options of every INT8 session the project runs, so that one model gives
+the same depth on every CPU.
+
+On x86 CPUs without VNNI (SSE4.1, AVX2, AVX-512 without VNNI) onnxruntime's u8s8 convolution and
+matrix kernels add pairs of products in 16 bits with saturation (VPMADDUBSW); a weight outside
+[-64, 63] against a large activation overflows and the layer's output is wrong. The session key
+``session.x64quantprecision`` makes onnxruntime turn such weights into u8u8 work that is exact, as it
+is on aarch64 (the ECU) and on VNNI CPUs, where the key changes nothing. On a 2-core AVX2 host the
+shipped real-time model's depth differed from the ECU's by 0.43 m (median) without it, by nothing
+with it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import onnxruntime as ort
+
+EXACT_INT8_KEY = "session.x64quantprecision"
+
+
+def session_options(threads: int = 0, spin: bool = True, optimize: bool = True,
+                    exact_int8: bool = True) -> ort.SessionOptions:
+    """``threads``: intra-op threads (0 = onnxruntime's choice, all cores). ``spin``: let them
+    busy-wait between runs. ``optimize``: all graph optimisations (else none). ``exact_int8=False``:
+    onnxruntime's own default (benchmarks compare the two)."""
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = (ort.GraphOptimizationLevel.ORT_ENABLE_ALL if optimize
+                                     else ort.GraphOptimizationLevel.ORT_DISABLE_ALL)
+    if threads:
+        opts.intra_op_num_threads = threads
+    if not spin:
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    if exact_int8:
+        opts.add_session_config_entry(EXACT_INT8_KEY, "1")
+    return opts
+
+
+def cpu_has_vnni() -> bool | None:
+    """Whether this x86 CPU has an int8 dot product with 32-bit sums (VNNI; None: not x86 Linux)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    if "flags" not in flags:
+        return None
+    return "vnni" in flags
