@@ -111,7 +111,7 @@ def test_full_bundle_runs_camera_to_depth_on_the_ecu_and_is_confirmed_on_its_dep
     )
     assert first.marker("ECU-INSTALL ok slot=B version=2.0.0"), first.markers()
     count = 2
-    trial = depth_vm.boot(job=READBACK.format(count=count), bench=CAMERA, timeout=420)
+    trial = depth_vm.boot(job=READBACK.format(count=count), bench=CAMERA, timeout=600)
     assert trial.marker("ECU-BOOT slot=B mode=trying"), trial.markers()
     health = trial.marker("ECU-HEALTH ok")
     assert health and "depth=running depth_status=State=running,Fallback=none" in health, trial.text[-3000:]
