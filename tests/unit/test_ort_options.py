@@ -38,7 +38,8 @@ def qdq_conv(weights: np.ndarray) -> bytes:
                               [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, C_IN, 8, 8])],
                               [helper.make_tensor_value_info("out", TensorProto.FLOAT, [1, C_OUT, 8, 8])],
                               inits)
-    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], ir_version=8).SerializeToString()
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], ir_version=8)
+    return model.SerializeToString()
 
 
 def exact_reference(x: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -48,7 +49,8 @@ def exact_reference(x: np.ndarray, weights: np.ndarray) -> np.ndarray:
     acc = np.zeros((C_OUT, 8, 8), np.int64)
     for dy in range(K):
         for dx in range(K):
-            acc += np.einsum("oc,chw->ohw", weights[:, :, dy, dx].astype(np.int64), xp[:, dy:dy + 8, dx:dx + 8])
+            w = weights[:, :, dy, dx].astype(np.int64)
+            acc += np.einsum("oc,chw->ohw", w, xp[:, dy:dy + 8, dx:dx + 8])
     y = acc * (SCALE_X * SCALE_W)
     yq = np.clip(np.rint(y / SCALE_Y) + 128, 0, 255)
     return ((yq - 128) * SCALE_Y)[None].astype(np.float32)
