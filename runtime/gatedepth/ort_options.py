@@ -36,6 +36,14 @@ def session_options(threads: int = 0, spin: bool = True, optimize: bool = True,
     return opts
 
 
+def exact_int8_is_safe(model: bytes) -> bool:
+    """Whether the exact-INT8 key may be set for this serialised model: onnxruntime 1.23 aborts the
+    whole process (a C++ assertion, nothing to catch) when the key meets a MatMulInteger node
+    without its optional zero-point inputs. Such a model runs without the key; the project's own
+    models (QDQ convolutions) hold no MatMulInteger."""
+    return b"MatMulInteger" not in model
+
+
 def cpu_has_vnni() -> bool | None:
     """Whether this x86 CPU has an int8 dot product with 32-bit sums (VNNI; None: not x86 Linux)."""
     try:

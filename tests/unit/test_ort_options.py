@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import onnx
 import onnxruntime as ort
-from gatedepth.model_runtime import REALTIME_MODEL, ModelDecoder
-from gatedepth.ort_options import EXACT_INT8_KEY, session_options
+from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL, ModelDecoder
+from gatedepth.ort_options import EXACT_INT8_KEY, exact_int8_is_safe, session_options
 from onnx import TensorProto, helper, numpy_helper
 
 SCALE_X, SCALE_W, SCALE_Y = 1.0 / 255, 1.0 / 127, 0.05
@@ -75,3 +75,22 @@ def test_the_model_decoder_runs_its_sessions_exact():
     for s in (dec.session, dec.fast_session):
         assert s is not None
         assert s.get_session_options().get_session_config_entry(EXACT_INT8_KEY) == "1"
+
+
+def test_a_model_the_exact_key_would_abort_onnxruntime_on_is_run_without_it():
+    """onnxruntime aborts the process when the key meets a MatMulInteger without zero points: such
+    a model gets a session without the key (and the right product where no saturation occurs)."""
+    b = np.arange(-8, 8, dtype=np.int8).reshape(4, 4)
+    node = helper.make_node("MatMulInteger", ["A", "B"], ["Y"])
+    graph = helper.make_graph([node], "mm", [helper.make_tensor_value_info("A", TensorProto.UINT8, [2, 4])],
+                              [helper.make_tensor_value_info("Y", TensorProto.INT32, [2, 4])],
+                              [numpy_helper.from_array(b, "B")])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], ir_version=8)
+    data = model.SerializeToString()
+    assert not exact_int8_is_safe(data)
+    s = ort.InferenceSession(data, session_options(exact_int8=exact_int8_is_safe(data)),
+                             providers=["CPUExecutionProvider"])
+    a = np.array([[1, 2, 3, 4], [250, 0, 7, 255]], np.uint8)
+    np.testing.assert_array_equal(s.run(None, {"A": a})[0], a.astype(np.int32) @ b.astype(np.int32))
+    for shipped in (REALTIME_MODEL, PAPER_MODEL):
+        assert exact_int8_is_safe(shipped.read_bytes()), shipped.name

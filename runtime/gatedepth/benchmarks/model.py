@@ -143,10 +143,13 @@ def matmul_integer_tops() -> float:
     m, k, n = MATMUL_MKN
     rng = np.random.default_rng(0)
     b = numpy_helper.from_array(rng.integers(-128, 127, (k, n), dtype=np.int8), "B")
-    node = helper.make_node("MatMulInteger", ["A", "B"], ["Y"])
+    # explicit zero points: without them the exact-INT8 key aborts onnxruntime (gatedepth.ort_options)
+    zero_points = [numpy_helper.from_array(np.array(0, np.uint8), "A_zero"),
+                   numpy_helper.from_array(np.array(0, np.int8), "B_zero")]
+    node = helper.make_node("MatMulInteger", ["A", "B", "A_zero", "B_zero"], ["Y"])
     a_info = helper.make_tensor_value_info("A", onnx.TensorProto.UINT8, [m, k])
     y_info = helper.make_tensor_value_info("Y", onnx.TensorProto.INT32, [m, n])
-    graph = helper.make_graph([node], "mm", [a_info], [y_info], [b])
+    graph = helper.make_graph([node], "mm", [a_info], [y_info], [b, *zero_points])
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], ir_version=8)
     s = session(model.SerializeToString())
     a = rng.integers(0, 255, (m, k), dtype=np.uint8)
