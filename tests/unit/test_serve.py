@@ -190,6 +190,37 @@ def test_no_model_is_reported_as_such(built, tmp_path):
         assert f is not None and f.meta.fallback == FALLBACK_CODE["no_model"] and f.meta.model_id == 0
 
 
+def test_the_faster_graph_is_built_only_after_the_first_depth_frame(built, tmp_path, monkeypatch):
+    """On one slow core (the emulated ECU) building the faster graph at start would delay the first
+    depth frame, which the health check waits for: serve starts it once that frame is published."""
+    from gatedepth.depth_stats import DepthStats
+    from gatedepth.model_runtime import ModelDecoder
+
+    published: list[int] = []
+    starts: list[tuple[int, bool]] = []
+    add, start = DepthStats.add, ModelDecoder.start_fast_graph
+
+    def counting_add(self: DepthStats, *a: object) -> None:
+        add(self, *a)  # type: ignore[arg-type]
+        published.append(1)
+
+    def recording_start(self: ModelDecoder) -> None:
+        starts.append((len(published), self.fast_graph_settled.is_set()))
+        start(self)
+
+    monkeypatch.setattr(DepthStats, "add", counting_add)
+    monkeypatch.setattr(ModelDecoder, "start_fast_graph", recording_start)
+    g = Gatedd(tmp_path)
+    try:
+        assert main(["serve", "--ring", str(g.ring), "--depth-ring", str(tmp_path / "dring"), "--max-frames",
+                     "3", "--lanes", "1", "--threads", "1", "--log-every", "0", "--require-model"]) == 0
+    finally:
+        g.stop()
+    assert len(published) == 3 and starts, starts
+    assert starts[0] == (1, False), starts  # after the first frame, nothing built before it
+    assert [n for n, _ in starts] == [1, 2, 3]  # called on each result; it starts the build once
+
+
 def refused_at_start(model: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
     """`serve --require-model` with ``model``: exits 1 before the depth ring exists; its stderr."""
     dring = tmp_path / "dring"
