@@ -19,14 +19,12 @@ import onnxruntime as ort
 EXACT_INT8_KEY = "session.x64quantprecision"
 
 
-def session_options(threads: int = 0, spin: bool = True, optimize: bool = True,
-                    exact_int8: bool = True) -> ort.SessionOptions:
-    """``threads``: intra-op threads (0 = onnxruntime's choice, all cores). ``spin``: let them
-    busy-wait between runs. ``optimize``: all graph optimisations (else none). ``exact_int8=False``:
-    onnxruntime's own default (benchmarks compare the two)."""
+def session_options(threads: int = 0, spin: bool = True, exact_int8: bool = True) -> ort.SessionOptions:
+    """All graph optimisations. ``threads``: intra-op threads (0 = onnxruntime's choice, all cores).
+    ``spin``: let them busy-wait between runs. ``exact_int8=False``: onnxruntime's own default
+    (benchmarks compare the two)."""
     opts = ort.SessionOptions()
-    opts.graph_optimization_level = (ort.GraphOptimizationLevel.ORT_ENABLE_ALL if optimize
-                                     else ort.GraphOptimizationLevel.ORT_DISABLE_ALL)
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     if threads:
         opts.intra_op_num_threads = threads
     if not spin:
