@@ -169,7 +169,7 @@ class ModelDecoder:
         ``graph_note`` once that is settled."""
         import onnxruntime as ort
 
-        from gatedepth.ort_options import exact_int8_is_safe, session_options
+        from gatedepth.ort_options import session_options
 
         if fast_graph not in ("now", "background", "deferred", "off"):
             raise ValueError(f"fast_graph must be now, background, deferred or off, got {fast_graph!r}")
@@ -187,7 +187,7 @@ class ModelDecoder:
                 f"{card_path_for(self.model_path).name} ({self.card.sha256}); the file is corrupt or "
                 "was replaced without a new card — refusing to load it")
         # exact INT8 on every CPU (gatedepth.ort_options)
-        opts = session_options(threads, spin, exact_int8=exact_int8_is_safe(data))
+        opts = session_options(threads, spin, model=data)
         try:
             self.session = ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types

@@ -19,17 +19,19 @@ import onnxruntime as ort
 EXACT_INT8_KEY = "session.x64quantprecision"
 
 
-def session_options(threads: int = 0, spin: bool = True, exact_int8: bool = True) -> ort.SessionOptions:
+def session_options(threads: int = 0, spin: bool = True, exact_int8: bool = True,
+                    model: bytes | None = None) -> ort.SessionOptions:
     """All graph optimisations. ``threads``: intra-op threads (0 = onnxruntime's choice, all cores).
     ``spin``: let them busy-wait between runs. ``exact_int8=False``: onnxruntime's own default
-    (benchmarks compare the two)."""
+    (benchmarks compare the two). ``model``: the serialised model the options are for; the exact
+    key is left out where it would abort onnxruntime (:func:`exact_int8_is_safe`)."""
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     if threads:
         opts.intra_op_num_threads = threads
     if not spin:
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    if exact_int8:
+    if exact_int8 and (model is None or exact_int8_is_safe(model)):
         opts.add_session_config_entry(EXACT_INT8_KEY, "1")
     return opts
 

@@ -88,7 +88,7 @@ def test_a_model_the_exact_key_would_abort_onnxruntime_on_is_run_without_it():
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], ir_version=8)
     data = model.SerializeToString()
     assert not exact_int8_is_safe(data)
-    s = ort.InferenceSession(data, session_options(exact_int8=exact_int8_is_safe(data)),
+    s = ort.InferenceSession(data, session_options(model=data),
                              providers=["CPUExecutionProvider"])
     a = np.array([[1, 2, 3, 4], [250, 0, 7, 255]], np.uint8)
     np.testing.assert_array_equal(s.run(None, {"A": a})[0], a.astype(np.int32) @ b.astype(np.int32))
