@@ -9,6 +9,7 @@ ECU image with the platform's Python; the small ones boot the busybox-only image
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
@@ -16,6 +17,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,13 +25,30 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "release"))
 
-from gdflash import REPO, bundle, cli, disk, ecu, pki, wheels  # noqa: E402
+from gdflash import CACHE, REPO, bundle, cli, disk, ecu, pki, wheels  # noqa: E402
 
 REAL_GATEDD = REPO / "build" / "firmware" / "aarch64" / "gatedd"
 RUNTIME_LIBS = [REAL_GATEDD.parent / name for name in cli.RUNTIME_LIBS]
 HERE = Path(__file__).resolve().parent
 STANDIN = Path(__file__).resolve().parent / "standin" / "gatedd_standin.c"
 TIMINGS: list[tuple[str, float]] = []
+STARTED = time.monotonic()
+# Each pytest process (xdist worker or a plain run) writes its TIMINGS here; the summary reads all.
+TIMINGS_DIR = REPO / "out" / "flash-logs" / "wall-times"
+SYSTEMD_GROUP = "systemd-boot"  # test_systemd_boot.py: one boot that all its tests read, one worker
+
+
+@contextmanager
+def cache_lock() -> Iterator[None]:
+    """Held while a worker fills the shared download caches of .cache/flash (wheels, Debian
+    userlands): the ECUs boot side by side, one per worker, and each builds its own set-up."""
+    CACHE.mkdir(parents=True, exist_ok=True)
+    with open(CACHE / "set-up.lock", "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 # The stand-in sends GatedStatus through the firmware's own packer and E2E protection.
@@ -97,6 +116,11 @@ def _flip_byte(src: Path, dst: Path, offset: int) -> None:
 
 @pytest.fixture(scope="session")
 def flash_env(tmp_path_factory: pytest.TempPathFactory) -> FlashEnv:
+    with cache_lock():
+        return _flash_env(tmp_path_factory)
+
+
+def _flash_env(tmp_path_factory: pytest.TempPathFactory) -> FlashEnv:
     t0 = time.monotonic()
     root = tmp_path_factory.mktemp("flash")
     keys = pki.make_keys(root / "pki", "test")
@@ -242,9 +266,36 @@ def _vm(
         shutil.copy(log, keep / f"{request.node.name}.log")
 
 
+def _worker(config: pytest.Config) -> str | None:
+    return getattr(config, "workerinput", {}).get("workerid")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if _worker(config) is None:  # the controller (or a plain run), before any worker starts
+        shutil.rmtree(TIMINGS_DIR, ignore_errors=True)
+    TIMINGS_DIR.mkdir(parents=True, exist_ok=True)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # The longest unit first (one systemd boot that all its tests read), so that the other
+    # worker takes the rest: items in one order on every worker, as xdist requires.
+    items.sort(key=lambda item: item.get_closest_marker("xdist_group") is None)
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    if TIMINGS:  # an xdist controller runs no fixture
+        (TIMINGS_DIR / f"{_worker(session.config) or 'main'}.json").write_text(json.dumps(TIMINGS))
+
+
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
-    if TIMINGS:
-        terminalreporter.write_line("flash test wall times (TCG):")
-        for name, secs in TIMINGS:
-            terminalreporter.write_line(f"  {secs:6.1f} s  {name}")
-        terminalreporter.write_line(f"  {sum(s for _, s in TIMINGS):6.1f} s  total")
+    per_process = {p.stem: json.loads(p.read_text()) for p in sorted(TIMINGS_DIR.glob("*.json"))}
+    rows = [(proc, name, secs) for proc, timings in per_process.items() for name, secs in timings]
+    if not rows:
+        return
+    wall = time.monotonic() - STARTED
+    write = terminalreporter.write_line
+    write(f"flash test wall times (TCG), {len(per_process)} process(es) side by side:")
+    for proc, name, secs in rows:
+        write(f"  {secs:6.1f} s  [{proc}] {name}")
+    total = sum(secs for _, _, secs in rows)
+    write(f"  {total:6.1f} s  total, in {wall:.1f} s of wall time ({total / wall:.2f}x)")

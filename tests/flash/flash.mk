@@ -2,7 +2,9 @@
 #   make test-flash                install, depth chain, rollbacks, refusals, power cuts (~5 min under TCG, 20 boots),
 #                                  the slot's systemd units on a Debian systemd root (+~100 s, 2 boots)
 .PHONY: test-flash
+# Emulated ECUs booted side by side: one per core, at most 2 (each is one TCG CPU); 0 = one process.
+FLASH_WORKERS ?= $(shell n=$$(nproc); if [ $$n -ge 2 ]; then echo 2; else echo 0; fi)
 test-flash: setup can-gen ## A/B update tests on the emulated arm64 ECU (install, rollback, refusals, power cuts)
 	$(MAKE) --no-print-directory firmware ARCH=aarch64 $(FW_aarch64_TESTS) \
 	  || echo "test-flash: aarch64 gatedd did not build; testing with the stand-in daemon"
-	cd $(ROOT) && nice $(PY) -m pytest -q -p no:cacheprovider tests/flash
+	cd $(ROOT) && nice $(PY) -m pytest -q -p no:cacheprovider -n $(FLASH_WORKERS) --dist loadgroup tests/flash

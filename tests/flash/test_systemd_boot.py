@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from conftest import REAL_GATEDD, TIMINGS, FlashEnv
+from conftest import REAL_GATEDD, SYSTEMD_GROUP, TIMINGS, FlashEnv, cache_lock
 from gdflash import REPO, bundle, disk, rauc_bundle, systemd_ecu
 from gdflash.ecu import Boot, Ecu
 
@@ -26,6 +26,7 @@ UNITS = ("gatedd.service", "gatedepth-depth.service", "gatedepth-health.service"
 RESTART_SEC = 1.0  # gatedd.service
 # A journal line as checks.sh prints it: "ECU-J <tag> [ <monotonic s>] <host> <ident>: <message>"
 JOURNAL = re.compile(r"ECU-J (\w+) \[\s*([0-9.]+)\] \S+ (.*)$")
+pytestmark = pytest.mark.xdist_group(SYSTEMD_GROUP)  # every test reads the module's one boot
 
 
 @dataclass
@@ -74,8 +75,9 @@ def run(flash_env: FlashEnv, tmp_path_factory: pytest.TempPathFactory) -> System
         pytest.skip("needs the real build/firmware/aarch64/gatedd (make test-flash builds it)")
     work = tmp_path_factory.mktemp("systemd-ecu")
     t0 = time.monotonic()
-    image = systemd_ecu.build_image(flash_env.keys.ca_cert, work / "image", rauc=True)
-    rauc_bundle.build(flash_env.path("v3.gdb"), flash_env.path("v3.raucb"), flash_env.keys, work)
+    with cache_lock():  # the Debian root and RAUC's host tools are cached in .cache/flash
+        image = systemd_ecu.build_image(flash_env.keys.ca_cert, work / "image", rauc=True)
+        rauc_bundle.build(flash_env.path("v3.gdb"), flash_env.path("v3.raucb"), flash_env.keys, work)
     base = f"built in {image.base.build_s:.1f} s" if image.base.build_s else "cached"
     TIMINGS.append((f"systemd root image + RAUC bundle (Debian base root {base})", time.monotonic() - t0))
     ecu_disk = work / "ecu.img"
