@@ -1,6 +1,6 @@
 # A/B update tests of the release bundles (release/gdflash) on the emulated arm64 ECU:
-#   make test-flash                install, depth chain, rollbacks, refusals, power cuts (~5 min under TCG, 20 boots),
-#                                  the slot's systemd units on a Debian systemd root (+~100 s, 2 boots)
+#   make test-flash                install, depth chain, rollbacks, refusals, power cuts (20 boots), and the
+#                                  slot's systemd units on a Debian systemd root (2 boots); two ECUs at a time
 .PHONY: test-flash
 # Emulated ECUs booted side by side: one per core, at most 2 (each is one TCG CPU); 0 = one process.
 FLASH_WORKERS ?= $(shell n=$$(nproc); if [ $$n -ge 2 ]; then echo 2; else echo 0; fi)
