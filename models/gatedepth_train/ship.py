@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import onnxruntime as ort
 from gatedepth import REPO_ROOT
+from gatedepth.card_file import card_path_for
 from gatedepth.dataset import Dataset
 from gatedepth.decoders import LsqDecoder
 from gatedepth.gates import GateConfig, default_gates
@@ -55,6 +56,7 @@ METHOD_LABELS = {"lsq": "least squares", LSQ_ZERO_AMBIENT: "least squares, ambie
 CALIB_FRAMES = 16
 STAGE3_TOLERANCE_D1 = 0.5  # ship the stage-3 model unless it costs more than this on simulated delta1
 ILLUMINATED_SPREAD_DN = 55
+EMBEDDED_DEFAULT = "realtime"  # the variant the ECU runs by default
 # The HIL rig's drive (seed, night, fps, t0_s), shared with the rig's camera as data.
 HIL_DRIVE = REPO_ROOT / "tests" / "data" / "hil_drive.json"
 
@@ -308,6 +310,46 @@ def git_commit() -> str:
         return "unknown"
 
 
+def shipped_model(out: Path, name: str) -> Path:
+    """The shipped INT8 file of variant ``name``; SystemExit if it is not the file its card describes."""
+    path = out / f"gated2depth_{name}_int8.onnx"
+    card = json.loads(card_path_for(path).read_text())
+    if sha256_of(path.read_bytes()) != card["sha256"]:
+        raise SystemExit(f"{path}: does not match its card's sha256")
+    return path
+
+
+def shipped_models(out: Path, names: list[str]) -> dict[str, Path]:
+    """``<name>_shipped_int8`` -> the shipped file of each of ``names`` that ships in ``out``."""
+    return {f"{name}_shipped_int8": shipped_model(out, name) for name in names
+            if (out / f"gated2depth_{name}_int8.onnx").exists()}
+
+
+def range_prior_for(data: Path, nets: dict[str, Path], dark: tuple[float, ...], calibration_id: str,
+                    out: Path) -> RangePrior:
+    """The range prior of the run's dataset. Its quantile is chosen with the embedded default's
+    network (the runtime applies the prior to every model): the one this run trained, else the
+    shipped one. A shipped prior built from the same dataset is kept when the run does not retrain
+    the embedded default, so the cards of models not retrained stay true."""
+    from .range_prior import build as build_range_prior
+
+    path = out / RANGE_PRIOR.name
+    trained = f"{EMBEDDED_DEFAULT}_stage2_int8"
+    meta = data / "simulation.json"
+    fingerprint = json.loads(meta.read_text()).get("simulator") if meta.exists() else None
+    if trained not in nets and path.exists() and fingerprint is not None:
+        shipped = RangePrior.load(path)
+        if shipped.card.get("data", {}).get("simulator") == fingerprint:
+            return shipped
+    candidates = [trained, f"{EMBEDDED_DEFAULT}_shipped_int8",
+                  *(k for k in nets if k.endswith("_stage2_int8"))]
+    chooser = next(k for k in candidates if k in nets)
+    chooser_session = session(nets[chooser])
+    return build_range_prior(
+        data, lambda z, amb: run_net(chooser_session, normalise(z, amb, np.asarray(dark))), chooser,
+        calibration_id, path, command="make model (gatedepth_train.ship, from the run's dataset)")
+
+
 def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, schedule: dict) -> None:
     sensor, gates = default_sensor(), default_gates()
     dark = tuple(float(d) for d in sensor.dark_levels)
@@ -318,22 +360,17 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             if (run / "generator.pt").exists():
                 for prec, path in build(work, data, name, tag, run, dark).items():
                     nets[f"{name}_{tag}_{prec}"] = path
-    eval_nets = dict(nets)
-    # The range prior of this run's data; its quantile is chosen with the first variant's network.
-    from .range_prior import build as build_range_prior
-
-    chooser = next(k for k in nets if k.endswith("_stage2_int8"))
-    chooser_session = session(nets[chooser])
+    # The shipped models of the variants this run does not retrain are scored beside it.
+    others = shipped_models(Path(opts.out), [n for n in schedule if n not in variants])
+    eval_nets = {**nets, **others}
     Path(opts.out).mkdir(parents=True, exist_ok=True)
-    prior = build_range_prior(
-        data, lambda z, amb: run_net(chooser_session, normalise(z, amb, np.asarray(dark))), chooser,
-        profiles.calibration_id, Path(opts.out) / RANGE_PRIOR.name,
-        command="make model (gatedepth_train.ship, from the run's dataset)")
+    prior = range_prior_for(data, eval_nets, dark, profiles.calibration_id, Path(opts.out))
     results, example = evaluate(data, eval_nets, dark, max_frames=getattr(opts, "eval_frames", 8),
                                 prior=prior)
-    real = real_frame({k: v for k, v in nets.items() if k.endswith("_int8")}, dark, opts.real, opts.docs)
+    int8 = {k: v for k, v in eval_nets.items() if k.endswith("_int8")}
+    real = real_frame(int8, dark, opts.real, opts.docs)
     lidar = real_lidar(eval_nets, dark, opts.real_lidar, opts.docs, prior=prior)
-    drive = drive_metrics({k: v for k, v in nets.items() if k.endswith("_int8")}, dark, prior=prior)
+    drive = drive_metrics(int8, dark, prior=prior)
     (work / "eval.json").write_text(json.dumps({"sim": results, "real": real, "real_lidar": lidar,
                                                 "hil_drive": drive}, indent=1))
     meta_path = data / "simulation.json"
@@ -453,13 +490,7 @@ def rescore_shipped(names: list[str], opts: argparse.Namespace) -> None:
     with the range prior, side by side (a card's own simulated rows are those of its dataset).
     The README's picture of the real frame shows least squares and every network."""
     dark = tuple(float(d) for d in default_sensor().dark_levels)
-    paths = {}
-    for name in names:
-        onnx_path = Path(opts.out) / f"gated2depth_{name}_int8.onnx"
-        card = json.loads(onnx_path.with_suffix(".json").read_text())
-        if sha256_of(onnx_path.read_bytes()) != card["sha256"]:
-            raise SystemExit(f"{onnx_path}: does not match its card's sha256")
-        paths[name] = onnx_path
+    paths = {name: shipped_model(Path(opts.out), name) for name in names}
     prior_path = Path(opts.out) / RANGE_PRIOR.name
     prior = RangePrior.load(prior_path) if prior_path.exists() else None
     shipped = {f"{name}_shipped_int8": path for name, path in paths.items()}

@@ -279,3 +279,43 @@ def test_ship_writes_a_model_the_runtime_loads_with_a_card_that_states_its_metri
     model.write_bytes(model.read_bytes() + b"\0")
     with pytest.raises(SystemExit, match="does not match its card's sha256"):
         rescore_shipped(["realtime"], opts)
+
+
+def test_a_run_that_does_not_retrain_the_embedded_default_keeps_its_range_prior_and_scores_it_beside(
+        tmp_path, monkeypatch):
+    import shutil
+
+    from gatedepth.range_prior import RangePrior
+    from gatedepth_train import ship
+
+    out, data = tmp_path / "out", tmp_path / "sim"
+    out.mkdir()
+    data.mkdir()
+    shipped = REPO / "models" / "quantized"
+    for name in ("gated2depth_realtime_int8.onnx", "gated2depth_realtime_int8.json",
+                 "range_prior.npz", "range_prior.json"):
+        shutil.copy(shipped / name, out / name)
+    prior_card = json.loads((out / "range_prior.json").read_text())
+    (data / "simulation.json").write_text(json.dumps({"simulator": prior_card["data"]["simulator"]}))
+    others = ship.shipped_models(out, ["realtime", "paper"])  # no paper model in out/
+    assert others == {"realtime_shipped_int8": out / "gated2depth_realtime_int8.onnx"}
+    built = []
+    monkeypatch.setattr("gatedepth_train.range_prior.build", lambda *a, **k: built.append(a[2]) or "rebuilt")
+    nets = {"paper_stage2_int8": tmp_path / "paper.onnx", **others}
+    # The paper network alone is retrained on the prior's dataset: the shipped prior stays.
+    kept = ship.range_prior_for(data, nets, (87.0, 70.0, 87.0, 87.0), "cal", out)
+    assert isinstance(kept, RangePrior) and kept.card["sha256"] == prior_card["sha256"] and not built
+    # Another dataset: a new prior, its quantile chosen by the shipped embedded default, not the paper net.
+    (data / "simulation.json").write_text(json.dumps({"simulator": "0123456789abcdef"}))
+    assert ship.range_prior_for(data, nets, (87.0, 70.0, 87.0, 87.0), "cal", out) == "rebuilt"
+    assert built == ["realtime_shipped_int8"]
+    # A run that retrains the embedded default chooses with its own network.
+    built.clear()
+    retrained = {**nets, "realtime_stage2_int8": out / "gated2depth_realtime_int8.onnx"}
+    ship.range_prior_for(data, retrained, (87.0, 70.0, 87.0, 87.0), "cal", out)
+    assert built == ["realtime_stage2_int8"]
+    # A shipped model that is not its card's file is refused, not scored.
+    model = out / "gated2depth_realtime_int8.onnx"
+    model.write_bytes(b"\0" + model.read_bytes())
+    with pytest.raises(SystemExit, match="does not match its card's sha256"):
+        ship.shipped_models(out, ["realtime"])
