@@ -31,7 +31,8 @@ SCHEDULES: dict[str, dict[str, dict]] = {
         # network only learns when its crop borders are the image's borders. One torch thread per
         # model, both models at once on the 2 cores.
         "paper": {"arch": "paper", "width": 32, "crop": (720, 192), "batch": 2, "steps": (800, 500, 120),
-                  "minutes": (95.0, 5.0), "lr": 4e-4, "disc_width": 16},
+                  "minutes": (95.0, 5.0), "lr": 4e-4, "disc_width": 16,
+                  "p_drop_ambient": 0.5},
         # Stage 3 (self-supervised re-rendering on real frames) made both networks worse on the
         # real frames and the simulated split, so the short schedule skips it (steps 0).
         "realtime": {"arch": "realtime", "width": 24, "crop": (720, 384), "batch": 4,
