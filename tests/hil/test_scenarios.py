@@ -26,7 +26,7 @@ from gatedepth.ring import L
 from gatedepth.ringview import RingAuditor, RingView
 from gatedepth_rig.camera_server import gates_key
 from gatedepth_rig.depth_runtime import digest, shipped_model
-from gatedepth_rig.rig import RIG_SYNC_LOST_MS, RIG_TIMEOUTS_MS, Rig
+from gatedepth_rig.rig import RIG_SYNC_LOST_MS, RIG_TIMEOUTS_MS, TOOL_ACK_TIMEOUT_S, Rig
 from helpers import (
     FAULT_CAMERA_ERROR,
     FAULT_CAMERA_STALL,
@@ -289,7 +289,8 @@ def _tool_with(rig: Rig, args: list[str], key: object = None, state: object = No
 
     cmd = [sys.executable, "-m", "gatedepth", "can", args[0], "--interface", "slcan",
            "--channel", rig.can_channel(1), "--key-file", str(key or rig.key_file()),
-           "--state-file", str(state or rig.work / "tool-freshness.json"), *args[1:]]
+           "--state-file", str(state or rig.work / "tool-freshness.json"),
+           "--timeout", str(TOOL_ACK_TIMEOUT_S), *args[1:]]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
 
 

@@ -41,6 +41,9 @@ GATEDD = REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
 # 30-100 ms are common, which would flag faults all the time. The logic under test is the
 # same; the budgets the scenarios assert are derived from these values.
 RIG_TIMEOUTS_MS = {"camera_timeout_ms": 250, "watchdog_timeout_ms": 250, "vehicle_timeout_ms": 400}
+# The tool waits this long for each ConfigAck (its default, 1 s, is for a real ECU): the rig's gatedd
+# answers from a TCG VM through slcan, and on a loaded host one ack took longer than 1 s.
+TOOL_ACK_TIMEOUT_S = 5.0
 RIG_SYNC_LOST_MS = 2000
 GPIO_LINES = ("laser_en", "trigger", "illum_fault")
 CAM_SLOT, RING_SLOT = 0x10, 0x11
@@ -382,7 +385,8 @@ class Rig:
 
         cmd = [sys.executable, "-m", "gatedepth", "can", *args[:1], "--interface", "slcan",
                "--channel", self.can_channel(1), "--key-file", str(self.key_file()),
-               "--state-file", str(self.work / "tool-freshness.json"), *args[1:]]
+               "--state-file", str(self.work / "tool-freshness.json"), "--timeout", str(TOOL_ACK_TIMEOUT_S),
+               *args[1:]]
         return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
     def daemon_log(self) -> str:
