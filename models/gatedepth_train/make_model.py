@@ -11,7 +11,6 @@ the one to run on GPUs (paper-like iteration counts at full width and larger cro
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import subprocess
@@ -20,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from gatedepth import MODELS_DIR, REPO_ROOT
+from gatedepth.dataset import read_simulation_meta
 from gatedepth_sim.fingerprint import simulator_fingerprint
 
 # Per variant: architecture, width, crop, batch, the steps of stages 1, 2, 3, and wall-clock caps.
@@ -86,10 +86,8 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
 
 def dataset_fingerprint(data: Path) -> str | None:
     """The simulator fingerprint recorded in ``data``; None if there is no dataset, "" if unrecorded."""
-    meta = data / "simulation.json"
-    if not meta.exists():
-        return None
-    return str(json.loads(meta.read_text()).get("simulator", ""))
+    meta = read_simulation_meta(data)
+    return None if meta is None else str(meta.get("simulator", ""))
 
 
 def train_variant(opts: argparse.Namespace, name: str, work: Path, data: Path) -> None:
@@ -144,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             shutil.rmtree(data)
             for stale in ("runs", "export"):
                 shutil.rmtree(work / stale, ignore_errors=True)
-        if not (data / "simulation.json").exists():
+        if read_simulation_meta(data) is None:
             sh([sys.executable, "-m", "gatedepth_sim", "simulate", "--out", str(data), "--frames",
                 str(opts.sim_frames), "--seed", str(opts.sim_seed), "--seq-len", str(opts.sim_seq_len),
                 "--workers", str(os.cpu_count() or 1)])

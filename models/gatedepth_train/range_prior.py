@@ -15,12 +15,11 @@ only: real frames never choose anything here.
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from gatedepth.dataset import Dataset
+from gatedepth.dataset import Dataset, read_simulation_meta
 from gatedepth.gates import default_gates
 from gatedepth.metrics import aggregate, compute_metrics
 from gatedepth.model_runtime import REALTIME_MODEL, ModelDecoder
@@ -85,8 +84,7 @@ def build(data: Path, network: Network, network_name: str, calibration_id: str, 
     table = score(data, "val_day,val_night", network, {"network": None, **priors}, max_frames)
     top = max(table[k]["delta1"] for k in priors)
     best = min((k for k in priors if table[k]["delta1"] >= top - TIE_D1), key=lambda k: priors[k].quantile)
-    meta = Path(data) / "simulation.json"
-    sim = json.loads(meta.read_text()) if meta.exists() else {}
+    sim = read_simulation_meta(Path(data)) or {}
     card = {
         "name": "range-prior",
         "calibration_id": calibration_id,

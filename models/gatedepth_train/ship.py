@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 import onnxruntime as ort
 from gatedepth import REPO_ROOT
-from gatedepth.card_file import card_path_for
-from gatedepth.dataset import Dataset
+from gatedepth.card_file import card_mismatch, card_path_for, sha256_of
+from gatedepth.dataset import Dataset, read_simulation_meta
 from gatedepth.decoders import LsqDecoder
 from gatedepth.gates import GateConfig, default_gates
 from gatedepth.measurement import default_sensor
@@ -37,7 +37,7 @@ from gatedepth.metrics import (
     evaluation_mask,
     format_table,
 )
-from gatedepth.model_runtime import FULL_SCALE_DN, normalise, pad_to_stride, sha256_of
+from gatedepth.model_runtime import FULL_SCALE_DN, normalise, pad_to_stride
 from gatedepth.ort_options import session_options
 from gatedepth.profiles import profiles_for
 from gatedepth.range_prior import RANGE_PRIOR, RangePrior
@@ -314,8 +314,9 @@ def shipped_model(out: Path, name: str) -> Path:
     """The shipped INT8 file of variant ``name``; SystemExit if it is not the file its card describes."""
     path = out / f"gated2depth_{name}_int8.onnx"
     card = json.loads(card_path_for(path).read_text())
-    if sha256_of(path.read_bytes()) != card["sha256"]:
-        raise SystemExit(f"{path}: does not match its card's sha256")
+    why = card_mismatch(path, path.read_bytes(), card.get("sha256"), card="model card")
+    if why is not None:
+        raise SystemExit(why)
     return path
 
 
@@ -325,8 +326,8 @@ def shipped_models(out: Path, names: list[str]) -> dict[str, Path]:
             if (out / f"gated2depth_{name}_int8.onnx").exists()}
 
 
-def range_prior_for(data: Path, nets: dict[str, Path], dark: tuple[float, ...], calibration_id: str,
-                    out: Path) -> RangePrior:
+def range_prior_for(data: Path, fingerprint: str | None, nets: dict[str, Path], dark: tuple[float, ...],
+                    calibration_id: str, out: Path) -> RangePrior:
     """The range prior of the run's dataset. Its quantile is chosen with the embedded default's
     network (the runtime applies the prior to every model): the one this run trained, else the
     shipped one. A shipped prior built from the same dataset is kept when the run does not retrain
@@ -335,8 +336,6 @@ def range_prior_for(data: Path, nets: dict[str, Path], dark: tuple[float, ...], 
 
     path = out / RANGE_PRIOR.name
     trained = f"{EMBEDDED_DEFAULT}_stage2_int8"
-    meta = data / "simulation.json"
-    fingerprint = json.loads(meta.read_text()).get("simulator") if meta.exists() else None
     if trained not in nets and path.exists() and fingerprint is not None:
         shipped = RangePrior.load(path)
         if shipped.card.get("data", {}).get("simulator") == fingerprint:
@@ -364,7 +363,9 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
     others = shipped_models(Path(opts.out), [n for n in schedule if n not in variants])
     eval_nets = {**nets, **others}
     Path(opts.out).mkdir(parents=True, exist_ok=True)
-    prior = range_prior_for(data, eval_nets, dark, profiles.calibration_id, Path(opts.out))
+    sim_meta = read_simulation_meta(data) or {}
+    prior = range_prior_for(data, sim_meta.get("simulator"), eval_nets, dark, profiles.calibration_id,
+                            Path(opts.out))
     results, example = evaluate(data, eval_nets, dark, max_frames=getattr(opts, "eval_frames", 8),
                                 prior=prior)
     int8 = {k: v for k, v in eval_nets.items() if k.endswith("_int8")}
@@ -373,8 +374,6 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
     drive = drive_metrics(int8, dark, prior=prior)
     (work / "eval.json").write_text(json.dumps({"sim": results, "real": real, "real_lidar": lidar,
                                                 "hil_drive": drive}, indent=1))
-    meta_path = data / "simulation.json"
-    sim_meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     tables = []
     for split, res in results.items():
         tables.append(format_table([(k, v) for k, v in res.items()], title=f"{split} (simulated, dense GT)"))
@@ -497,9 +496,10 @@ def rescore_shipped(names: list[str], opts: argparse.Namespace) -> None:
     lidar = real_lidar(shipped, dark, opts.real_lidar, opts.docs, prior=prior)
     data = Path(opts.work) / "sim" if getattr(opts, "work", None) else None
     sim: dict = {}
-    if prior is not None and data is not None and (data / "simulation.json").exists():
+    sim_meta = read_simulation_meta(data) if data is not None else None
+    if prior is not None and data is not None and sim_meta is not None:
         results, _ = evaluate(data, shipped, dark, max_frames=getattr(opts, "eval_frames", 20), prior=prior)
-        sim = {"dataset": json.loads((data / "simulation.json").read_text()).get("simulator"),
+        sim = {"dataset": sim_meta.get("simulator"),
                "sim_test": results, "hil_drive": drive_metrics(shipped, dark, prior=prior)}
     for name, onnx_path in paths.items():
         card_path, md_path = onnx_path.with_suffix(".json"), onnx_path.with_suffix(".md")

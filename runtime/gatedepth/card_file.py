@@ -13,3 +13,12 @@ def card_path_for(path: Path) -> Path:
 
 def sha256_of(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
+
+
+def card_mismatch(path: Path, data: bytes, card_sha256: object, card: str = "card") -> str | None:
+    """Why ``data``, read from ``path``, is not the file its card describes; None when it is.
+    ``card`` names the card in the message ("model card")."""
+    digest = sha256_of(data)
+    if digest == str(card_sha256).lower():
+        return None
+    return f"{path}: sha256 {digest} does not match its {card} {card_path_for(path).name} ({card_sha256})"

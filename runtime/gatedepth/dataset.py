@@ -5,6 +5,7 @@
     depth_compressed/<id>.npz            dense depth (simulated), key arr_0, float metres, 0 = none
     depth_hdl64_gated_compressed/<id>.npz  sparse lidar depth, key arr_0, 0 = no point
     splits/{train,val,test}_{day,night}.txt  one id per line
+    simulation.json                      the simulator's record (fingerprint, seed, gates); simulated only
 
 Writes go to a temporary name in the same folder and are renamed, so an interrupted writer never
 leaves a half-written file under a real name. Reads fail with :class:`DatasetError` naming the file.
@@ -13,6 +14,7 @@ leaves a half-written file under a real name. Reads fail with :class:`DatasetErr
 from __future__ import annotations
 
 import io
+import json
 import os
 import zipfile
 from collections import Counter
@@ -26,6 +28,7 @@ AMBIENT_DIR = "gated_passive_10bit"
 DENSE_DIR = "depth_compressed"
 LIDAR_DIR = "depth_hdl64_gated_compressed"
 SPLITS_DIR = "splits"
+SIMULATION_META = "simulation.json"
 SPLIT_NAMES = tuple(f"{s}_{t}" for s in ("train", "val", "test") for t in ("day", "night"))
 MAX_VALUE = 1023
 
@@ -229,6 +232,21 @@ class Dataset:
         if not ids:
             raise DatasetError(f"{path}: empty split")
         return ids
+
+
+def read_simulation_meta(root: Path) -> dict | None:
+    """What the simulator recorded in the dataset folder ``root``; None where it recorded nothing
+    (a real dataset, or no dataset yet)."""
+    path = Path(root) / SIMULATION_META
+    if not path.exists():
+        return None
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{path}: unreadable simulation record ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{path}: simulation record is not a JSON object")
+    return meta
 
 
 def split_label(path_or_name: str | Path) -> str:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from gatedepth import MODELS_DIR
-from gatedepth.card_file import card_path_for, sha256_of
+from gatedepth.card_file import card_mismatch, card_path_for
 from gatedepth.gated_input import (
     INPUT_NAME,
     LIB_NAME,
@@ -180,12 +180,10 @@ class ModelDecoder:
             data = self.model_path.read_bytes()
         except OSError as exc:
             raise ModelIntegrityError(f"{self.model_path}: cannot read model file ({exc.strerror})") from exc
-        digest = sha256_of(data)
-        if digest != self.card.sha256:
-            raise ModelIntegrityError(
-                f"{self.model_path}: sha256 {digest} does not match its model card "
-                f"{card_path_for(self.model_path).name} ({self.card.sha256}); the file is corrupt or "
-                "was replaced without a new card — refusing to load it")
+        why = card_mismatch(self.model_path, data, self.card.sha256, card="model card")
+        if why is not None:
+            raise ModelIntegrityError(f"{why}; the file is corrupt or was replaced without a new card — "
+                                      "refusing to load it")
         # exact INT8 on every CPU (gatedepth.ort_options)
         opts = session_options(threads, spin, model=data)
         try:

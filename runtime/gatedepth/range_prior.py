@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from gatedepth import MODELS_DIR
-from gatedepth.card_file import card_path_for, sha256_of
+from gatedepth.card_file import card_mismatch, card_path_for, sha256_of
 from gatedepth.lsq import VALID_MIN_SPREAD
 
 RANGE_PRIOR = MODELS_DIR / "range_prior.npz"
@@ -105,10 +105,9 @@ class RangePrior:
             raise RangePriorError(f"{exc.filename}: missing") from exc
         except (OSError, ValueError) as exc:
             raise RangePriorError(f"{path}: cannot read the range prior or its card ({exc})") from exc
-        digest = sha256_of(data)
-        if digest != card.get("sha256"):
-            raise RangePriorError(f"{path}: sha256 {digest} does not match its card "
-                                  f"{card_path_for(path).name} ({card.get('sha256')})")
+        why = card_mismatch(path, data, card.get("sha256"))
+        if why is not None:
+            raise RangePriorError(why)
         try:
             with np.load(io.BytesIO(data)) as z:
                 lo, hi = z["lo"].astype(np.float32), z["hi"].astype(np.float32)

@@ -26,7 +26,7 @@ from gatedepth.ring import L
 from gatedepth.ringview import RingAuditor, RingView
 from gatedepth_rig.camera_server import gates_key
 from gatedepth_rig.depth_runtime import digest, shipped_model
-from gatedepth_rig.rig import RIG_SYNC_LOST_MS, RIG_TIMEOUTS_MS, TOOL_ACK_TIMEOUT_S, Rig
+from gatedepth_rig.rig import RIG_SYNC_LOST_MS, RIG_TIMEOUTS_MS, Rig
 from helpers import (
     FAULT_CAMERA_ERROR,
     FAULT_CAMERA_STALL,
@@ -263,10 +263,10 @@ def test_3_rejected_configuration_nack_with_reason_nothing_changes(rig: Rig, rin
         bad = rig.work / "wrong.key"
         bad.write_bytes(bytes(16))
         bad.chmod(0o600)
-        r = _tool_with(rig, args, key=bad, state=rig.work / "wrong-freshness.json")
+        r = rig.tool(*args, key=bad, state=rig.work / "wrong-freshness.json")
     elif case == "replay":
         # The tool's state as it was before scenario 2: freshness values already accepted.
-        r = _tool_with(rig, args, state=rig.work / "tool-freshness-old.json")
+        r = rig.tool(*args, state=rig.work / "tool-freshness-old.json")
     else:
         r = rig.tool(*args)
     out = r.stdout + r.stderr
@@ -281,17 +281,6 @@ def test_3_rejected_configuration_nack_with_reason_nothing_changes(rig: Rig, rin
     assert ring.meta(n).config_id == 42
     assert len(rig.camera.programs) == programs
     assert all(st["ConfigId"] == 42 for _, st in statuses(rig, t))
-
-
-def _tool_with(rig: Rig, args: list[str], key: object = None, state: object = None) -> object:
-    import subprocess
-    import sys
-
-    cmd = [sys.executable, "-m", "gatedepth", "can", args[0], "--interface", "slcan",
-           "--channel", rig.can_channel(1), "--key-file", str(key or rig.key_file()),
-           "--state-file", str(state or rig.work / "tool-freshness.json"),
-           "--timeout", str(TOOL_ACK_TIMEOUT_S), *args[1:]]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
 
 
 def test_4_camera_stall_laser_low_within_budget_fault_then_recovery(rig: Rig, ring: RingAuditor) -> None:
@@ -425,7 +414,7 @@ def test_8_daemon_killed_supervisor_restarts_in_standby_laser_off_until_configur
     assert all(st["State"] == STATE_STANDBY for _, st in statuses(rig, time.time() - 0.8))
     # The restarted daemon still knows which freshness values it accepted: a recorded mode
     # command (freshness 1, as a tool without state sends it) is a replay, and changes nothing.
-    r = _tool_with(rig, ["mode", "run"], state=rig.work / "no-such-freshness.json")
+    r = rig.tool("mode", "run", state=rig.work / "no-such-freshness.json")
     assert r.returncode != 0 and "replay" in r.stdout + r.stderr, r.stdout + r.stderr
     time.sleep(0.5)
     assert rig.gpio.value() == 0

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-from gatedepth.model_runtime import REALTIME_MODEL, card_path_for, sha256_of
+from gatedepth.card_file import card_path_for, sha256_of
+from gatedepth.model_runtime import REALTIME_MODEL
 from onnx import numpy_helper
 
 

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from gatedepth.dataset import Dataset, DatasetError, DatasetWriter
+from gatedepth.dataset import Dataset, DatasetError, DatasetWriter, read_simulation_meta
 
 
 def _sample(rng, h=24, w=32):
@@ -66,3 +66,15 @@ def test_writer_rejects_values_that_are_not_10_bit(tmp_path):
     with pytest.raises(ValueError, match="10-bit"):
         DatasetWriter(tmp_path).write_sample("x", ex, None, None)
     assert not (tmp_path / "gated0_10bit" / "x.png").exists()
+
+
+def test_simulation_record_is_read_and_a_broken_one_is_named(tmp_path):
+    assert read_simulation_meta(tmp_path) is None  # a real dataset records no simulator
+    (tmp_path / "simulation.json").write_text('{"simulator": "0123456789abcdef", "seed": 1}')
+    assert read_simulation_meta(tmp_path) == {"simulator": "0123456789abcdef", "seed": 1}
+    (tmp_path / "simulation.json").write_text('{"simulator": "01234')
+    with pytest.raises(DatasetError, match=r"simulation\.json: unreadable simulation record"):
+        read_simulation_meta(tmp_path)
+    (tmp_path / "simulation.json").write_text('["not", "an", "object"]')
+    with pytest.raises(DatasetError, match="not a JSON object"):
+        read_simulation_meta(tmp_path)

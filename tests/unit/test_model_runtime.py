@@ -7,6 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
+from gatedepth.card_file import sha256_of
 from gatedepth.decoders import get_decoder
 from gatedepth.gates import default_gates
 from gatedepth.measurement import default_sensor
@@ -20,7 +21,6 @@ from gatedepth.model_runtime import (
     card_path_for,
     normalise,
     probe_frame_set,
-    sha256_of,
 )
 from gatedepth.profiles import profiles_for
 from gatedepth_sim import Drive, render_frame_set

@@ -277,7 +277,7 @@ def test_ship_writes_a_model_the_runtime_loads_with_a_card_that_states_its_metri
     assert (tmp_path / "docs" / "model_real_lidar.png").exists()
     # A model file that is not the one its card describes is refused.
     model.write_bytes(model.read_bytes() + b"\0")
-    with pytest.raises(SystemExit, match="does not match its card's sha256"):
+    with pytest.raises(SystemExit, match="does not match its model card"):
         rescore_shipped(["realtime"], opts)
 
 
@@ -296,26 +296,25 @@ def test_a_run_that_does_not_retrain_the_embedded_default_keeps_its_range_prior_
                  "range_prior.npz", "range_prior.json"):
         shutil.copy(shipped / name, out / name)
     prior_card = json.loads((out / "range_prior.json").read_text())
-    (data / "simulation.json").write_text(json.dumps({"simulator": prior_card["data"]["simulator"]}))
+    same, dark = prior_card["data"]["simulator"], (87.0, 70.0, 87.0, 87.0)
     others = ship.shipped_models(out, ["realtime", "paper"])  # no paper model in out/
     assert others == {"realtime_shipped_int8": out / "gated2depth_realtime_int8.onnx"}
     built = []
     monkeypatch.setattr("gatedepth_train.range_prior.build", lambda *a, **k: built.append(a[2]) or "rebuilt")
     nets = {"paper_stage2_int8": tmp_path / "paper.onnx", **others}
     # The paper network alone is retrained on the prior's dataset: the shipped prior stays.
-    kept = ship.range_prior_for(data, nets, (87.0, 70.0, 87.0, 87.0), "cal", out)
+    kept = ship.range_prior_for(data, same, nets, dark, "cal", out)
     assert isinstance(kept, RangePrior) and kept.card["sha256"] == prior_card["sha256"] and not built
     # Another dataset: a new prior, its quantile chosen by the shipped embedded default, not the paper net.
-    (data / "simulation.json").write_text(json.dumps({"simulator": "0123456789abcdef"}))
-    assert ship.range_prior_for(data, nets, (87.0, 70.0, 87.0, 87.0), "cal", out) == "rebuilt"
+    assert ship.range_prior_for(data, "0123456789abcdef", nets, dark, "cal", out) == "rebuilt"
     assert built == ["realtime_shipped_int8"]
     # A run that retrains the embedded default chooses with its own network.
     built.clear()
     retrained = {**nets, "realtime_stage2_int8": out / "gated2depth_realtime_int8.onnx"}
-    ship.range_prior_for(data, retrained, (87.0, 70.0, 87.0, 87.0), "cal", out)
+    ship.range_prior_for(data, same, retrained, dark, "cal", out)
     assert built == ["realtime_stage2_int8"]
     # A shipped model that is not its card's file is refused, not scored.
     model = out / "gated2depth_realtime_int8.onnx"
     model.write_bytes(b"\0" + model.read_bytes())
-    with pytest.raises(SystemExit, match="does not match its card's sha256"):
+    with pytest.raises(SystemExit, match="does not match its model card"):
         ship.shipped_models(out, ["realtime"])

@@ -19,7 +19,15 @@ from pathlib import Path
 
 import numpy as np
 from gatedepth.cli import CommandError
-from gatedepth.dataset import AMBIENT_DIR, DENSE_DIR, LIDAR_DIR, SLICE_DIRS, SPLIT_NAMES, DatasetWriter
+from gatedepth.dataset import (
+    AMBIENT_DIR,
+    DENSE_DIR,
+    LIDAR_DIR,
+    SIMULATION_META,
+    SLICE_DIRS,
+    SPLIT_NAMES,
+    DatasetWriter,
+)
 from gatedepth.gates import GateConfig, default_gates
 from tqdm import tqdm
 
@@ -189,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     meta = {"simulator": simulator_fingerprint(), "seed": args.seed, "frames": args.frames,
             "size": list(size), "dt": args.dt, "gates": gates.to_dict(), "randomize": not args.no_randomize,
             "sequences": seqs}
-    (root / "simulation.json").write_text(json.dumps(meta, indent=1, default=str))
+    (root / SIMULATION_META).write_text(json.dumps(meta, indent=1, default=str))
     shutil.rmtree(root / PARTIAL_DIR, ignore_errors=True)
     counts = ", ".join(f"{k} {len(v)}" for k, v in splits.items())
     print(f"simulate: wrote {args.frames} frames in {len(seqs)} sequences to {root} ({counts})")

@@ -379,14 +379,16 @@ class Rig:
         cmd = " ".join([*(scheduling or []), str(exe), *(self.daemon_args() if args is None else args)])
         self.agent.run(f"supervise gatedd {cmd}")
 
-    def tool(self, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-        """`gatedepth can ...` on the tool's CAN line (1), with the rig's key and freshness state."""
+    def tool(self, *args: str, timeout: float = 60.0, key: Path | None = None,
+             state: Path | None = None) -> subprocess.CompletedProcess[str]:
+        """`gatedepth can ...` on the tool's CAN line (1), with the rig's key and freshness state
+        unless ``key`` / ``state`` name others (a wrong key, a stale or missing freshness file)."""
         import sys
 
         cmd = [sys.executable, "-m", "gatedepth", "can", *args[:1], "--interface", "slcan",
-               "--channel", self.can_channel(1), "--key-file", str(self.key_file()),
-               "--state-file", str(self.work / "tool-freshness.json"), "--timeout", str(TOOL_ACK_TIMEOUT_S),
-               *args[1:]]
+               "--channel", self.can_channel(1), "--key-file", str(key or self.key_file()),
+               "--state-file", str(state or self.work / "tool-freshness.json"),
+               "--timeout", str(TOOL_ACK_TIMEOUT_S), *args[1:]]
         return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
     def daemon_log(self) -> str:
