@@ -285,6 +285,10 @@ class Ecu:
     job_dir: Path  # shared as /mnt/job; job.sh there runs after boot
     log: Path | None = None  # console transcript, appended per boot
     memory_mib: int = 512
+    # Two cores, as the ECU's SoC has at least: with one, the camera, gatedd and the depth service
+    # shared it, and the camera-to-depth trial under TCG took 434 s (0.014 depth frames/s) against
+    # 123 s (0.060 frames/s) with two, on a 2-core host.
+    cpus: int = 2
 
     def command(self, cmdline: str) -> list[str]:
         accel = (
@@ -297,7 +301,7 @@ class Ecu:
             "-cpu",
             "cortex-a57",
             "-smp",
-            "1",
+            str(self.cpus),
             "-m",
             str(self.memory_mib),
             "-accel",
