@@ -286,8 +286,8 @@ class Ecu:
     log: Path | None = None  # console transcript, appended per boot
     memory_mib: int = 512
     # Two cores, as the ECU's SoC has at least: with one, the camera, gatedd and the depth service
-    # shared it, and the camera-to-depth trial under TCG took 434 s (0.014 depth frames/s) against
-    # 123 s (0.060 frames/s) with two, on a 2-core host.
+    # shared it. On a 2-core host the camera-to-depth trial under TCG took 434 s (0.014 depth
+    # frames/s) against 123 s (0.060 frames/s) with two, and the flash suite 1330 s against 729 s.
     cpus: int = 2
 
     def command(self, cmdline: str) -> list[str]:
