@@ -212,8 +212,8 @@ def depth_bench(folder: Path, count: int = 2) -> Path:
         "width", "height", "buffers", "image_size", "stride", "region_size", "line_max")}))
     for script in ("ecu_camera.py", "ecu_depth.py"):
         shutil.copy2(HERE / script, folder / script)
-    # The ECU's one emulated CPU runs the camera, gatedd and the depth service: 5 frame sets/s (the
-    # service decodes ~0.1/s under TCG) and the HIL rig's interlock timeouts for an emulated CPU.
+    # The ECU's two emulated CPUs run the camera, gatedd and the depth service: 5 frame sets/s (the
+    # service decodes ~0.06/s under TCG) and the HIL rig's interlock timeouts for an emulated CPU.
     (folder / "gatedd.override").write_text(
         "# emulated ECU on the depth bench: the simulated camera, capturing from start-up\n"
         "camera.backend=sim\ncamera.control=/run/gatedepth/camsim.sock\ncamera.pixels=/gatedepth-camsim\n"
