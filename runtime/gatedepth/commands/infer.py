@@ -24,14 +24,14 @@ import numpy as np
 from tqdm import tqdm
 
 from gatedepth.cli import CommandError
-from gatedepth.dataset import SLICE_DIRS, Dataset, DatasetError, select_ids
+from gatedepth.dataset import SIMULATION_META, SLICE_DIRS, Dataset, DatasetError, select_ids
 from gatedepth.decoders import DECODERS, DecoderChooser, DecoderUnavailable, get_decoder
 from gatedepth.gates import GateConfig, default_gates
 from gatedepth.visualize import colorize_depth, confidence_picture, write_png
 
 # Optional, in the dataset root: the GateConfig the frames were taken with (``gates`` key or the
-# config itself); ``gatedepth-sim simulate`` records it in simulation.json.
-GATES_FILES = ("gates.json", "simulation.json")
+# config itself); ``gatedepth-sim simulate`` records it in its simulation record (SIMULATION_META).
+GATES_FILES = ("gates.json", SIMULATION_META)
 MODEL_METHODS = ("model", "fused")  # methods that run a network (and take --model)
 
 
