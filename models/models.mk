@@ -1,6 +1,6 @@
 # Training / export of the Gated2Depth generator (models/). The runtime never needs torch:
 # `setup-train` adds it (from PyPI, with its CUDA libraries, ~3 GB, ~70 s here) on top of `setup`.
-.PHONY: setup-train model model-ship test-models bench-models
+.PHONY: setup-train model model-ship model-import test-models bench-models
 
 TRAIN_STAMP := $(VENV)/.setup-train-done
 MODEL_WORK ?= $(CACHE)/model
@@ -23,3 +23,7 @@ test-models: setup-train ## training/export tests that need torch (one tiny trai
 
 bench-models: setup-train ## the shipped generators in onnxruntime INT8 against torch eager FP32 (same frames)
 	$(TRAIN_ENV) $(PY) -m gatedepth_train.bench_eager --out $(ROOT)/out/bench
+
+model-import: setup-train ## ship runs trained elsewhere (models/gpu_train.sh): make model-import BUNDLE=<its folder>
+	@test -n "$(BUNDLE)" || { echo "model-import: name the folder: make model-import BUNDLE=DIR" >&2; exit 2; }
+	$(TRAIN_ENV) nice -n 5 $(PY) -m gatedepth_train.run_bundle unpack $(BUNDLE) --work $(MODEL_WORK) --ship

@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no_cache", action="store_true",
                    help="decode frames from disk every time (default: keep decoded frames in memory)")
     g.add_argument("--gain_jitter", type=float, default=0.15, help="relative signal gain jitter (uniform +-)")
+    g.add_argument("--workers", type=int, default=0,
+                   help="data-loader worker processes (0: crops are cut in the training process); with "
+                        "the frame cache, frames are decoded once before the workers start and shared")
     g = p.add_argument_group("network")
     g.add_argument("--arch", choices=["paper", "realtime"], default="paper",
                    help="paper: U-Net 32-64-128-256-512 (at width 32); realtime: our embedded variant")

@@ -48,6 +48,7 @@ from .datasets import read_ids
 from .export import export_onnx, load_generator
 from .networks import GENERATORS
 from .quantize import FrameReader, quantize_int8
+from .schedules import SCHEDULE_COMMAND, SCHEDULE_TEXT
 
 TEST_SPLITS = ("test_day", "test_night")
 LSQ_ZERO_AMBIENT = "lsq_zero_ambient"  # least squares as the paper's baseline runs it (real frames)
@@ -415,6 +416,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             if (rd / "results.json").exists():
                 done.update(json.loads((rd / "results.json").read_text()))
         steps_done = [int(done.get(str(k), {}).get("steps_done", 0)) for k in (1, 2, 3)]
+        base_cfg = json.loads((work / "runs" / name / "config.json").read_text())  # the stages 1+2 run
         card = {
             "format": "gatedepth-model-card/1",
             "name": f"gated2depth-{name}-int8",
@@ -441,11 +443,13 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                             f"calibration on {CALIB_FRAMES} simulated training frames (368x640 crops); "
                             "2x2 ConvTranspose rewritten as 1x1 Conv + DepthToSpace; output conv FP32",
             "training": {
-                "command": "make model  (PYTHONPATH=models python -m gatedepth_train.make_model)",
-                "schedule": opts.schedule, "crop": list(v["crop"]), "batch": v["batch"],
+                "command": SCHEDULE_COMMAND[opts.schedule],
+                "schedule": opts.schedule, "schedule_text": SCHEDULE_TEXT[opts.schedule],
+                "crop": list(v["crop"]), "batch": v["batch"],
                 "steps_planned_stage1_2_3": list(v["steps"]),
                 "steps_stage1_2_3": steps_done,
-                "minutes_cap_stages12_stage3": list(v["minutes"]),
+                "minutes_cap_stages12_stage3": [base_cfg.get("max_minutes", v["minutes"][0]),
+                                                v["minutes"][1]],
                 "lr": v["lr"], "disc_width": v["disc_width"],
                 "validation_after_each_stage": done,
                 "full_schedule_steps": list(FULL_STEPS[name]),
@@ -599,6 +603,7 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     full = " / ".join(str(s) for s in t["full_schedule_steps"])
     planned = " / ".join(str(s) for s in t["steps_planned_stage1_2_3"])
     caps = " / ".join(str(s) for s in t["minutes_cap_stages12_stage3"])
+    gpu = f" ({t['config']['gpu']})" if t["config"].get("gpu") else ""
     stage3 = (f"stage 3 on the unlabelled real frame `{t['real_frames_stage3']}`"
               if t["steps_planned_stage1_2_3"][2] > 0 else "no stage 3 (self-supervised on real frames)")
     gate_rows = [[s["delay_ns"], s["gate_width_ns"], s["pulse_width_ns"], s["pulse_count"]]
@@ -639,11 +644,11 @@ clipped to [{card['output']['min_depth_m']}, {card['output']['max_depth_m']}].
 {card['quantization']}.
 
 ## Training
-**Short CPU schedule — far from converged.** {steps} iterations of stages 1 / 2 / 3 (planned
+{t.get('schedule_text', SCHEDULE_TEXT['short'])}{gpu}: {steps} iterations of stages 1 / 2 / 3 (planned
 {planned}, capped at {caps} minutes for stages 1+2 / 3), batch {t['batch']}, {t['crop'][0]}x{t['crop'][1]}
 crops of full-resolution frames (full height: the crop borders are the image's borders, so pixels
-without laser signal can be decided by position), Adam lr {t['lr']}, PatchGAN narrowed to base
-width {t['disc_width']} (paper 64; its loss weight is 1e-3), one torch thread on a 2-core machine.
+without laser signal can be decided by position), Adam lr {t['lr']}, PatchGAN base width
+{t['disc_width']} (paper 64; its loss weight is 1e-3).
 A full schedule (`--schedule full`: lr 1e-4, D width 64, 720x640 crops, GPUs, `--nproc` for DDP) is
 {full} iterations; expect clearly better numbers from it.
 Command: `{t['command']}`. Data: `{t['data']['simulator']} --frames {t['data']['frames']} --seed

@@ -47,6 +47,14 @@ def _bound_profiles() -> tuple[object, tuple[float, ...]]:
     return profiles_for(default_gates()), tuple(default_sensor().dark_levels)
 
 
+def reseed_worker(worker_id: int) -> None:
+    """Each data-loader worker draws its own crops: the forked dataset's numpy generator would
+    otherwise repeat the same augmentations in every worker."""
+    info = torch.utils.data.get_worker_info()
+    if info is not None:
+        info.dataset.rng = np.random.default_rng(info.seed)
+
+
 def cycle(loader: DataLoader, sampler: DistributedSampler | None) -> Iterator[dict[str, torch.Tensor]]:
     epoch = 0
     while True:
@@ -74,7 +82,12 @@ class Trainer:
             torch.set_num_threads(opts.threads)
         torch.manual_seed(opts.seed + self.rank)
         np.random.seed(opts.seed + self.rank)
-        torch.use_deterministic_algorithms(True, warn_only=True)
+        if use_cuda:
+            # Fixed crop shapes: let cuDNN pick its fastest kernels; a GPU run is timed, not replayed.
+            torch.backends.cudnn.benchmark = True
+            torch.set_float32_matmul_precision("high")
+        else:
+            torch.use_deterministic_algorithms(True, warn_only=True)
 
         self.profiles, self.dark_levels = _bound_profiles()
         self.model = GenWithAux(opts.arch, opts.width).to(self.device)
@@ -99,6 +112,7 @@ class Trainer:
             (self.run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
             cfg = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(opts).items()}
             cfg.update(world_size=self.world, device=str(self.device), torch=torch.__version__,
+                       gpu=torch.cuda.get_device_name(self.device) if use_cuda else None,
                        calibration_id=self.profiles.calibration_id, dark_levels=list(self.dark_levels))
             (self.run_dir / "config.json").write_text(json.dumps(cfg, indent=2))
         if self.ckpt_path.exists() and not opts.fresh:
@@ -115,8 +129,15 @@ class Trainer:
         sampler = DistributedSampler(ds, seed=o.seed + salt) if self.world > 1 else None
         gen = torch.Generator().manual_seed(o.seed + salt + self.step)
         sampler_ = sampler or RandomSampler(ds, replacement=True, num_samples=10**7, generator=gen)
+        workers = {}
+        if o.workers > 0:
+            if ds.cache_frames:
+                ds.preload(threads=o.workers)  # before the fork: the workers share the decoded pages
+            workers = {"num_workers": o.workers, "persistent_workers": True, "worker_init_fn": reseed_worker,
+                       "multiprocessing_context": "fork", "generator": gen,
+                       "pin_memory": self.device.type == "cuda"}
         dl = DataLoader(ds, batch_size=o.batch_size, drop_last=len(ds) >= o.batch_size, sampler=sampler_,
-                        num_workers=0)
+                        **workers)
         return cycle(dl, sampler)
 
     # ---------------------------------------------------------------- losses
@@ -186,7 +207,7 @@ class Trainer:
                    disable=self.rank != 0, dynamic_ncols=True)
         t0 = time.time()
         for _ in bar:
-            batch = {k: v.to(self.device) for k, v in next(sim).items()}
+            batch = {k: v.to(self.device, non_blocking=True) for k, v in next(sim).items()}
             out = self.supervised(batch, train_d)
             loss = out["loss_g"] if stage != 3 else o.lambda_sup3 * out["loss_g"]
             logs = {k: float(v.detach()) for k, v in out.items() if k != "fake"}

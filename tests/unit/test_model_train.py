@@ -77,6 +77,32 @@ def test_training_resumes_from_its_checkpoint(tiny_data, tmp_path):
     assert [r["stage"] for r in rows if "step" in r] == [1, 2]
 
 
+def test_loader_workers_draw_their_own_crops_from_frames_decoded_before_the_fork(tiny_data, tmp_path):
+    from gatedepth_train.datasets import GatedDataset
+    from gatedepth_train.trainer import reseed_worker
+    from torch.utils.data import DataLoader
+
+    ds = GatedDataset(tiny_data, None, "dense", (87.0, 70.0, 87.0, 87.0), crop=(32, 32), augment=True,
+                      cache_frames=True)
+    ds.preload(threads=2)
+    assert len(ds._cache) == len(ds)
+    ds.load_raw = None  # the workers must read the preloaded frames, not decode again
+
+    def crops(init: object) -> list[torch.Tensor]:
+        dl = DataLoader(ds, batch_size=1, sampler=[0] * 4, num_workers=2, worker_init_fn=init,
+                        multiprocessing_context="fork", generator=torch.Generator().manual_seed(0))
+        return [b["x"] for b in dl]  # items alternate between the two workers
+
+    same = crops(None)  # one forked numpy generator: both workers cut the same crop of frame 0
+    assert torch.equal(same[0], same[1]) and torch.equal(same[2], same[3])
+    own = crops(reseed_worker)
+    assert not torch.equal(own[0], own[1]) and not torch.equal(own[2], own[3])
+    # And a run with workers trains.
+    run = tmp_path / "run"
+    Trainer(parse([*tiny_opts(tiny_data, run, "1", steps=2), "--workers", "2"])).train()
+    assert (run / "generator.pt").exists()
+
+
 def test_sparse_targets_are_averaged_per_bin_and_empty_bins_masked():
     target = torch.zeros(1, 1, 4, 4)
     mask = torch.zeros(1, 1, 4, 4, dtype=torch.bool)

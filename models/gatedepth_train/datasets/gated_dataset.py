@@ -11,6 +11,7 @@ the nominal dark level is subtracted, as the runtime does when no ambient frame 
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ import torch
 from gatedepth.dataset import Dataset, DatasetError
 from gatedepth.model_runtime import normalise
 from torch.utils.data import Dataset as TorchDataset
+from tqdm import tqdm
 
 from ..networks.generator import MAX_DEPTH_M
 
@@ -62,6 +64,22 @@ class GatedDataset(TorchDataset):
     def __len__(self) -> int:
         return len(self.ids)
 
+    def preload(self, threads: int = 1) -> None:
+        """Decode every frame into the cache now (PNG and npz decoding release the GIL, so threads
+        help); data-loader workers forked afterwards read the same pages instead of decoding again."""
+        missing = [i for i in range(len(self)) if i not in self._cache]
+        with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+            for i, raw in zip(missing, tqdm(pool.map(self.load_raw, missing), total=len(missing),
+                                            desc=f"decode {self.root.name}", unit="frame",
+                                            disable=not missing), strict=True):
+                self._cache[i] = self._cached(raw)
+
+    @staticmethod
+    def _cached(raw: tuple[np.ndarray, np.ndarray | None, np.ndarray | None]
+                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        slices, ambient, depth = raw
+        return slices, ambient, (depth.astype(np.float16) if depth is not None else None)
+
     def load_raw(self, index: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """(slices uint16 (3,H,W), ambient uint16 (H,W) | None, depth metres (H,W) | None)."""
         fid = self.ids[index]
@@ -79,8 +97,7 @@ class GatedDataset(TorchDataset):
         else:
             slices, ambient, depth = self.load_raw(index)
             if self.cache_frames:
-                small = depth.astype(np.float16) if depth is not None else None
-                self._cache[index] = (slices, ambient, small)
+                self._cache[index] = self._cached((slices, ambient, depth))
         if depth is not None:
             depth = depth.astype(np.float32)
         h, w = slices.shape[1:]
