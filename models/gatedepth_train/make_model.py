@@ -60,6 +60,8 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
             "--disc_width", str(variant["disc_width"])]
     if "p_drop_ambient" in variant:  # share of frames without the ambient exposure (dataset layout)
         cmd += ["--p_drop_ambient", str(variant["p_drop_ambient"])]
+    if "p_dim_laser" in variant:  # share of frames whose laser return is weakened in places
+        cmd += ["--p_dim_laser", str(variant["p_dim_laser"])]
     if variant.get("workers", 0) > 0:
         cmd += ["--workers", str(variant["workers"])]
     return cmd + (["--init", str(init)] if init is not None else [])

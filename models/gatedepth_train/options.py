@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no_cache", action="store_true",
                    help="decode frames from disk every time (default: keep decoded frames in memory)")
     g.add_argument("--gain_jitter", type=float, default=0.15, help="relative signal gain jitter (uniform +-)")
+    g.add_argument("--p_dim_laser", type=float, default=0.0,
+                   help="probability of weakening a frame's laser return by a smooth random field (0-1 "
+                        "kept; frames with an ambient exposure), so that unlit regions occur at any range")
     g.add_argument("--workers", type=int, default=0,
                    help="data-loader worker processes (0: crops are cut in the training process); with "
                         "the frame cache, frames are decoded once before the workers start and shared")

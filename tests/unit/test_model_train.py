@@ -103,6 +103,27 @@ def test_loader_workers_draw_their_own_crops_from_frames_decoded_before_the_fork
     assert (run / "generator.pt").exists()
 
 
+def test_laser_dimming_weakens_only_the_laser_return_by_one_smooth_field_for_all_slices():
+    from gatedepth.model_runtime import normalise
+    from gatedepth_train.datasets.gated_dataset import dim_laser
+
+    dark = np.array([87.0, 70.0, 87.0, 87.0], dtype=np.float32)
+    rng = np.random.default_rng(5)
+    ambient = rng.integers(87, 400, (96, 160)).astype(np.uint16)
+    laser = np.array([300.0, 200.0, 100.0], dtype=np.float32)[:, None, None]
+    unlit = dark[:3, None, None] + (ambient.astype(np.float32) - dark[3])
+    slices = (unlit + laser).astype(np.uint16)
+    keep = (dim_laser(slices, ambient, dark, np.random.default_rng(7)) - unlit) / laser  # per slice
+    assert np.allclose(keep[0], keep[1], atol=1e-4) and np.allclose(keep[0], keep[2], atol=1e-4)
+    k = keep[0]
+    assert k.min() >= -1e-5 and k.max() <= 1 + 1e-5
+    assert 0.05 < np.mean(k < 0.01) < 0.6 and 0.05 < np.mean(k > 0.99) < 0.6  # dark and kept regions
+    assert np.abs(np.diff(k, axis=1)).max() < 0.2  # smooth: regions, not pixel noise
+    # What the network sees with the ambient subtracted is the laser return scaled by the field.
+    x = normalise(dim_laser(slices, ambient, dark, np.random.default_rng(7)), ambient, dark)
+    assert np.allclose(x, normalise(slices, ambient, dark) * k, atol=1e-4)
+
+
 def test_sparse_targets_are_averaged_per_bin_and_empty_bins_masked():
     target = torch.zeros(1, 1, 4, 4)
     mask = torch.zeros(1, 1, 4, 4, dtype=torch.bool)

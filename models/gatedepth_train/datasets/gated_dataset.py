@@ -14,6 +14,7 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 from gatedepth.dataset import Dataset, DatasetError
@@ -40,10 +41,29 @@ def read_ids(root: Path, split: str | None) -> list[str]:
     return ids
 
 
+def dim_laser(slices: np.ndarray, ambient: np.ndarray, dark: np.ndarray,
+              rng: np.random.Generator) -> np.ndarray:
+    """The slices with their laser return weakened by a smooth random field, the ambient light kept.
+
+    Real surfaces return far less laser light than the simulator's at some places (the real day
+    frame's road: an effective reflectance of 0.000-0.005 at 10-30 m), so that whole regions at
+    any range carry no laser signal. The field keeps 0 (nothing left) on about a quarter of the
+    crop, all of it on another quarter, and ramps in between. Needs the ambient exposure, which
+    says what each slice reads without the laser. Float32 DN, like the raw slices otherwise.
+    """
+    h, w = slices.shape[1:]
+    grid = rng.random((int(rng.integers(3, 9)), int(rng.integers(4, 13))), dtype=np.float32)
+    keep = np.clip(2.0 * cv2.resize(grid, (w, h), interpolation=cv2.INTER_LINEAR) - 0.5, 0.0, 1.0)
+    dark_ambient = dark[3] if dark.size == 4 else dark[0]  # as in normalise
+    unlit = dark[:3, None, None] + (ambient.astype(np.float32) - dark_ambient)[None]
+    return unlit + keep[None] * (slices.astype(np.float32) - unlit)
+
+
 class GatedDataset(TorchDataset):
     def __init__(self, root: Path, split: str | None, target: str, dark_levels: tuple[float, ...],
                  crop: tuple[int, int] | None = None, augment: bool = False, seed: int = 0,
-                 p_drop_ambient: float = 0.3, gain_jitter: float = 0.15, cache_frames: bool = False) -> None:
+                 p_drop_ambient: float = 0.3, gain_jitter: float = 0.15, cache_frames: bool = False,
+                 p_dim_laser: float = 0.0) -> None:
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         self.root = Path(root)
@@ -55,6 +75,7 @@ class GatedDataset(TorchDataset):
         self.augment = augment
         self.p_drop_ambient = p_drop_ambient
         self.gain_jitter = gain_jitter
+        self.p_dim_laser = p_dim_laser
         self.rng = np.random.default_rng(seed)
         # Decoded frames kept in memory (uint16 slices, float16 depth: ~9 MB per 1280x720 frame):
         # decoding four PNGs and an npz costs more than a training step of the real-time net.
@@ -109,6 +130,9 @@ class GatedDataset(TorchDataset):
             slices = slices[:, sl[0], sl[1]]
             ambient = ambient[sl] if ambient is not None else None
             depth = depth[sl] if depth is not None else None
+        dim = self.augment and ambient is not None and self.p_dim_laser > 0  # no draw when off
+        if dim and self.rng.random() < self.p_dim_laser:
+            slices = dim_laser(slices, ambient, self.dark, self.rng)
         if self.augment and ambient is not None and self.rng.random() < self.p_drop_ambient:
             ambient = None
         x = normalise(slices, ambient, self.dark)
