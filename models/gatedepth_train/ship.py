@@ -604,6 +604,9 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     planned = " / ".join(str(s) for s in t["steps_planned_stage1_2_3"])
     caps = " / ".join(str(s) for s in t["minutes_cap_stages12_stage3"])
     gpu = f" ({t['config']['gpu']})" if t["config"].get("gpu") else ""
+    p_dim = float(t["config"].get("p_dim_laser") or 0.0)
+    dim = (f", the laser return weakened in places (a smooth random field, `--p_dim_laser`) on {p_dim:.0%}"
+           " of them" if p_dim > 0 else "")
     stage3 = (f"stage 3 on the unlabelled real frame `{t['real_frames_stage3']}`"
               if t["steps_planned_stage1_2_3"][2] > 0 else "no stage 3 (self-supervised on real frames)")
     gate_rows = [[s["delay_ns"], s["gate_width_ns"], s["pulse_width_ns"], s["pulse_count"]]
@@ -654,7 +657,7 @@ A full schedule (`--schedule full`: lr 1e-4, D width 64, 720x640 crops, GPUs, `-
 Command: `{t['command']}`. Data: `{t['data']['simulator']} --frames {t['data']['frames']} --seed
 {t['data']['seed']}` (simulator fingerprint `{t['data']['simulator_fingerprint']}`, repo commit
 `{t['repo_commit']}`), the ambient exposure dropped on {t['config'].get('p_drop_ambient', 0.3):.0%} of the
-training frames (the dataset layout has none; gatedd delivers one); {stage3}. No real frame's depth
+training frames (the dataset layout has none; gatedd delivers one){dim}; {stage3}. No real frame's depth
 is used for training or for choosing a checkpoint within a run; the real day frame's lidar score
 does decide whether a change of the simulator is kept (`sim/docs/simulator.md` says which were
 not). Exported and scored {t['date']}.
