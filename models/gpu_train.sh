@@ -16,6 +16,10 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 WORK=${GD_GPU_WORK:-/tmp/gatedepth-model}
 export PYTHONPATH="$PWD/runtime:$PWD/sim:$PWD/models${PYTHONPATH:+:$PYTHONPATH}" PYTHONUNBUFFERED=1
+# Fail in seconds, not after the rendering, if the machine lacks a module the training imports.
+$PY -c 'import importlib.util as u, sys
+missing = [m for m in ("numpy", "cv2", "torch", "tqdm", "onnx", "onnxruntime") if u.find_spec(m) is None]
+sys.exit("gpu_train: missing Python modules: " + ", ".join(missing) + " (carry them as wheels)" if missing else 0)'
 if [ -z "${GD_GPU_ALLOW_CPU:-}" ]; then
     $PY -c 'import sys, torch; sys.exit(0 if torch.cuda.is_available() else
         "gpu_train: no CUDA device (GD_GPU_ALLOW_CPU=1 runs it on the CPU anyway)")'
