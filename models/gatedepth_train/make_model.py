@@ -67,15 +67,16 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
     return cmd + (["--init", str(init)] if init is not None else [])
 
 
-def stale_dataset(data: Path, opts: argparse.Namespace) -> str | None:
-    """Why the dataset in ``data`` is not the one ``opts`` asks for (None: it is, or there is none)."""
+def stale_dataset(data: Path, frames: int, seed: int) -> str | None:
+    """Why the dataset in ``data`` is not this simulator's ``frames`` frames of ``seed`` (None: it
+    is, or there is none)."""
     meta = read_simulation_meta(data)
     if meta is None:
         return None
     recorded, current = str(meta.get("simulator", "")), simulator_fingerprint()
     if recorded != current:
         return f"rendered by simulator {recorded}, now {current}"
-    for key, want in (("frames", opts.sim_frames), ("seed", opts.sim_seed)):
+    for key, want in (("frames", frames), ("seed", seed)):
         if key in meta and meta[key] != want:
             return f"{key} {meta[key]}, this schedule asks for {want}"
     return None
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     data = work / "sim"
     variants = [v for v in opts.variants.split(",") if v]
     if opts.steps in ("all", "train"):
-        why = stale_dataset(data, opts)
+        why = stale_dataset(data, opts.sim_frames, opts.sim_seed)
         if why is not None:
             # Rendered by another simulator version: training on it teaches yesterday's camera (or
             # with other drives than this schedule asks for). Runs trained on it go too: a finished

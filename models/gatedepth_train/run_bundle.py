@@ -14,7 +14,6 @@ simulator version, are refused with the reason, and nothing is written.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import io
 import json
 import shutil
@@ -25,6 +24,9 @@ from pathlib import Path
 from gatedepth.card_file import sha256_of
 from gatedepth.dataset import SIMULATION_META, read_simulation_meta
 from gatedepth_sim.fingerprint import simulator_fingerprint
+
+from .make_model import main as make_model
+from .make_model import stale_dataset
 
 FORMAT = "gatedepth-run-bundle/1"
 MANIFEST = "bundle.json"
@@ -48,7 +50,7 @@ def pack(work: Path, out: Path, schedule: str) -> dict:
     if not runs:
         raise BundleError(f"{work / 'runs'}: no finished run (no generator.pt)")
     members: list[tuple[str, Path]] = [(f"sim/{SIMULATION_META}", work / "sim" / SIMULATION_META)]
-    members += [(f"{log.name}", log) for log in sorted(work.glob("train_*.log"))]
+    members += [(log.name, log) for log in sorted(work.glob("train_*.log"))]
     for run in runs:
         members += [(f"runs/{run.name}/{f}", run / f) for f in RUN_FILES if (run / f).is_file()]
     size = sum(p.stat().st_size for _, p in members)
@@ -74,7 +76,7 @@ def pack(work: Path, out: Path, schedule: str) -> dict:
         parts.append({"file": name, "bytes": len(chunk), "sha256": sha256_of(chunk)})
     manifest = {"format": FORMAT, "schedule": schedule, "variants": [r.name for r in runs],
                 "simulator": meta.get("simulator"), "frames": meta.get("frames"), "seed": meta.get("seed"),
-                "tar_sha256": hashlib.sha256(blob).hexdigest(), "parts": parts,
+                "tar_sha256": sha256_of(blob), "parts": parts,
                 "members": [name for name, _ in members]}
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
     return manifest
@@ -101,7 +103,7 @@ def read_bundle(src: Path) -> tuple[dict, bytes]:
                               f"says {part['bytes']} bytes, {str(part['sha256'])[:16]}...: corrupt part")
         chunks.append(data)
     blob = b"".join(chunks)
-    if hashlib.sha256(blob).hexdigest() != manifest.get("tar_sha256"):
+    if sha256_of(blob) != manifest.get("tar_sha256"):
         raise BundleError(f"{src}: the parts put together do not match the manifest's tar_sha256")
     return manifest, blob
 
@@ -123,9 +125,10 @@ def unpack(src: Path, work: Path) -> dict:
             raise BundleError(f"{src}: unexpected member in the tar: {names}")
         tar.extractall(incoming, filter="data")
     # Everything checked and extracted: only now is the work folder changed.
-    local = read_simulation_meta(work / "sim")
-    if local is not None and any(local.get(k) != manifest.get(k) for k in ("simulator", "frames", "seed")):
-        shutil.rmtree(work / "sim")  # another dataset: make_model renders the runs' one again
+    if stale_dataset(work / "sim", manifest["frames"], manifest["seed"]) is not None:
+        # Another dataset: make_model would drop the runs with it, so it goes first and make_model
+        # renders the runs' one again.
+        shutil.rmtree(work / "sim")
     shutil.rmtree(work / "export", ignore_errors=True)
     for variant in manifest["variants"]:  # the runs they replace are kept aside, not deleted
         for old in (work / "runs" / variant, work / "runs" / f"{variant}_stage3"):
@@ -174,8 +177,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"unpacked {', '.join(m['variants'])} ({m['schedule']} schedule) into {opts.work / 'runs'}")
     if not opts.ship:
         return 0
-    from .make_model import main as make_model
-
     variants = [v for v in m["variants"] if not v.endswith("_stage3")]
     args = ["--work", str(opts.work), "--schedule", m["schedule"], "--variants", ",".join(variants),
             "--sim_frames", str(m["frames"]), "--sim_seed", str(m["seed"])]
