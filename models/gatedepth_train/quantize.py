@@ -3,6 +3,13 @@
 Calibration data: simulated frames preprocessed exactly as the runtime does (``normalise``), as
 crops (bottom and upper parts alternating) to keep calibration quick. ``quant_pre_process``
 runs first (shape inference + optimisation; symbolic shape inference skipped: dynamic H/W).
+
+The fixed input transform in front of the first convolution stays FP32 and is quantised once, at the
+first convolution's input. Quantising its intermediate tensors (onnxruntime's default) put the
+total intensity on a linear 8-bit grid of about 13 DN per step: every pixel without laser signal
+got the same log level, and a network that reads those pixels from their faint light lost 9 points
+of simulated delta1 against its own FP32 graph (measured: 84.3 against 93.1 %; FP32 transform:
+93.7 %). libgdinput.so computes the FP32 transform on the raw frames (gatedepth.gated_input).
 """
 
 from __future__ import annotations
@@ -71,17 +78,31 @@ def output_head_nodes(model: onnx.ModelProto) -> list[str]:
     return names
 
 
+def input_transform_nodes(model: onnx.ModelProto) -> list[str]:
+    """Names of the nodes the first Conv's input is computed by: the parameter-free input transform."""
+    producer = {o: n for n in model.graph.node for o in n.output}
+    first = next(n for n in model.graph.node if n.op_type == "Conv")
+    names, stack = [], [first.input[0]]
+    while stack:
+        node = producer.get(stack.pop())
+        if node is not None and node.name not in names:
+            names.append(node.name)
+            stack.extend(node.input)
+    return names
+
+
 def quantize_int8(fp32: Path, out: Path, reader: CalibrationDataReader) -> Path:
     out = Path(out)
     pre = out.with_suffix(".pre.onnx")
     quant_pre_process(str(fp32), str(pre), skip_symbolic_shape=True)
+    pre_model = onnx.load(str(pre))
     quantize_static(
         str(pre), str(out), reader, quant_format=QuantFormat.QDQ, per_channel=True,
         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
         # MinMax adds ReduceMin/ReduceMax outputs, so only scalars per frame are kept. (Its
         # CalibMaxIntermediateOutputs option drops the data in onnxruntime 1.23: not used.)
         calibrate_method=CalibrationMethod.MinMax,
-        nodes_to_exclude=output_head_nodes(onnx.load(str(pre))),
+        nodes_to_exclude=output_head_nodes(pre_model) + input_transform_nodes(pre_model),
     )
     pre.unlink()
     return out

@@ -30,9 +30,12 @@ from gatedepth.card_file import sha256_of
 from gatedepth.gated_input import GatedInputError, InputCut, cut_model
 from gatedepth.graph_layout import LayoutError, upsampling_in_nhwc
 
-FORMAT = "gatedepth-fast-graph/1"
+FORMAT = "gatedepth-fast-graph/2"  # /2: the input cut in either form (gatedepth.gated_input)
 INPUT_CUT = "input transform cut out"
 NHWC = "upsampling in NHWC"
+# InputCut's fields beside its part graph, in fast_graph.json, and their types
+CUT_SCALARS = {"form": int, "sum_scale": float, "sum_zero": int, "ratio_scale": float, "ratio_zero": int,
+               "eps": float, "out_scale": float, "out_zero": int}
 
 
 class FastGraphError(RuntimeError):
@@ -81,8 +84,7 @@ def save(fg: FastGraph, folder: Path) -> Path:
     meta: dict = {"format": FORMAT, "model_sha256": fg.model_sha256, "done": list(fg.done), "input": None}
     if fg.cut is not None:
         files["input_part.onnx"] = fg.cut.part
-        meta["input"] = {"sum_scale": fg.cut.sum_scale, "sum_zero": fg.cut.sum_zero,
-                         "ratio_scale": fg.cut.ratio_scale, "ratio_zero": fg.cut.ratio_zero}
+        meta["input"] = {k: getattr(fg.cut, k) for k in CUT_SCALARS}
     for name, data in files.items():
         (folder / name).write_bytes(data)
     meta["files"] = {name: sha256_of(data) for name, data in files.items()}
@@ -112,9 +114,8 @@ def load(folder: Path, model_sha256: str) -> FastGraph:
         cut = None
         if meta["input"] is not None:
             q = meta["input"]
-            cut = InputCut(part=data["input_part.onnx"], sum_scale=float(q["sum_scale"]),
-                           sum_zero=int(q["sum_zero"]), ratio_scale=float(q["ratio_scale"]),
-                           ratio_zero=int(q["ratio_zero"]))
+            cut = InputCut(part=data["input_part.onnx"],
+                           **{k: cast(q[k]) for k, cast in CUT_SCALARS.items()})
         return FastGraph(model_sha256, data["graph.onnx"], cut, tuple(meta["done"]))
     except FastGraphError:
         raise

@@ -17,13 +17,16 @@ import pytest
 from gatedepth import REPO_ROOT, fast_graph
 from gatedepth.dataset import read_png10
 from gatedepth.gated_input import (
+    FLOAT_SUM,
     INPUT_NAME,
+    QUANTISED_SUM,
     GatedInputError,
     InputTables,
     NativeInput,
     cut_model,
     find_library,
     read_tables,
+    whole_dn_sums,
 )
 from gatedepth.gates import default_gates
 from gatedepth.graph_layout import LayoutError, upsampling_in_nhwc
@@ -88,6 +91,9 @@ def test_a_faster_graph_that_differs_on_the_check_frames_is_not_used(monkeypatch
 
     def off_by_one_level(cut: object, opts: object = None) -> InputTables:
         tables = read_tables(cut, opts)  # type: ignore[arg-type]
+        if tables.form == FLOAT_SUM:  # each threshold one level down: every level byte one up
+            shifted = np.concatenate([[-np.inf], tables.level_from[2:], [np.inf]]).astype(np.float32)
+            return dataclasses.replace(tables, level_from=shifted)
         return dataclasses.replace(tables, level_out=np.minimum(tables.level_out.astype(int) + 1, 255)
                                    .astype(np.uint8))
 
@@ -109,14 +115,32 @@ def test_dark_levels_that_are_not_whole_numbers_take_the_general_path_and_agree(
     cut = ort.InferenceSession(rest, providers=["CPUExecutionProvider"])
     dark = (87.5, 70.25, 86.75, 87.5)
     native = NativeInput(tables, dark, find_library())
-    assert native._ratio_table is None  # whole numbers only would allow the table
+    assert native._lookup is None  # whole numbers only would allow the table
     fs = random_frame_set((96, 160), seed=11)
     for ambient in (fs[3], None):
         want = full.run(None, {"slices": normalise(fs[:3], ambient, np.asarray(dark, np.float32))[None]})[0]
         got = cut.run(None, {INPUT_NAME: native(fs[:3], ambient)[None]})[0]
         assert np.array_equal(got, want)
     whole = NativeInput(tables, (87.0, 70.0, 87.0, 87.0), find_library())
-    assert whole._ratio_table is not None
+    assert whole._lookup is not None
+
+
+def test_each_shipped_model_is_cut_in_its_own_form_and_the_tables_are_checked_against_its_graph():
+    """The real-time network keeps its input transform in float32 up to one quantisation; the paper
+    U-Net's graph quantises the sum on the way. Tables that do not give the graph's bytes are refused."""
+    cut, _ = cut_model(REALTIME_MODEL.read_bytes())
+    assert cut.form == FLOAT_SUM and 0 < cut.eps < 0.01 and 0 < cut.out_scale < 0.01
+    assert cut_model(PAPER_MODEL.read_bytes())[0].form == QUANTISED_SUM
+    tables = read_tables(cut)
+    assert tables.level_from[0] == -np.inf and np.all(tables.level_from[1:] >= tables.level_from[:-1])
+    finite = tables.level_from[np.isfinite(tables.level_from)]
+    assert finite.size > 200 and finite.min() < 1e-3  # dim pixels get levels of their own
+    sums = whole_dn_sums()
+    assert sums.size == 8216 and sums[0] == 0 and sums[-1] == 3.0
+    with pytest.raises(GatedInputError, match=r"ratios are not slice / \(sum \+ eps\)"):
+        read_tables(dataclasses.replace(cut, eps=cut.eps * 2))
+    with pytest.raises(GatedInputError, match="unknown form 7"):
+        read_tables(dataclasses.replace(cut, form=7))
 
 
 def _with_initializer(data: bytes, name: str, value: np.ndarray) -> bytes:
@@ -145,8 +169,8 @@ def test_a_graph_that_does_not_start_with_the_transform_is_not_split():
 
 def test_bad_tables_and_frames_are_named():
     tables = read_tables(cut_model(REALTIME_MODEL.read_bytes())[0])
-    bad = dataclasses.replace(tables, sum_scale=0.0)
-    with pytest.raises(GatedInputError, match="gd_gated_input_ratio_table: the tables are not valid"):
+    bad = dataclasses.replace(tables, sum_scale=0.0, out_scale=0.0)  # not valid in either form
+    with pytest.raises(GatedInputError, match="gd_gated_input_lookup_table: the tables are not valid"):
         NativeInput(bad, (87.0, 70.0, 87.0), find_library())  # whole dark levels: the ratio table
     broken = NativeInput(bad, (87.5, 70.0, 87.0), find_library())  # the general path
     fs = random_frame_set((8, 8), seed=12)

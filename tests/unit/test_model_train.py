@@ -205,8 +205,23 @@ def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arc
     dark = (87.0, 70.0, 87.0, 87.0)
     reader = FrameReader(tiny_data, ids, dark, 16, crop=(64, 128))
     int8 = quantize_int8(fp32, tmp_path / "m_int8.onnx", reader)
-    qops = {n.op_type for n in onnx.load(str(int8)).graph.node}
-    assert {"QuantizeLinear", "DequantizeLinear"} <= qops
+    qmodel = onnx.load(str(int8))
+    assert {"QuantizeLinear", "DequantizeLinear"} <= {n.op_type for n in qmodel.graph.node}
+    # The input transform stays float32 up to one quantisation at the first conv's input (a
+    # quantised sum would give every dim pixel the same level), and the runtime's C cut reads it so.
+    producer = {o: n for n in qmodel.graph.node for o in n.output}
+    first_conv = next(n for n in qmodel.graph.node if n.op_type == "Conv")
+    q_in = producer[producer[first_conv.input[0]].input[0]]
+    assert q_in.op_type == "QuantizeLinear" and producer[q_in.input[0]].op_type == "Concat"
+    upstream, stack = [], [q_in.input[0]]
+    while stack:
+        node = producer.get(stack.pop())
+        if node is not None:
+            upstream.append(node.op_type)
+            stack.extend(node.input)
+    assert "Log" in upstream and "QuantizeLinear" not in upstream and "DequantizeLinear" not in upstream
+    from gatedepth.gated_input import FLOAT_SUM, cut_model
+    assert cut_model(int8.read_bytes())[0].form == FLOAT_SUM
     x = FrameReader(tiny_data, ids[-1:], dark, 16, crop=(64, 128)).get_next()["slices"]
     with torch.no_grad():
         want = np.clip(gen(torch.from_numpy(x))[0][0].numpy() * 150.0, 0, 150)
