@@ -441,7 +441,8 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                        "max_depth_m": 150.0},
             "quantization": "onnxruntime static QDQ, per-channel int8 weights, uint8 activations, MinMax "
                             f"calibration on {CALIB_FRAMES} simulated training frames (368x640 crops); "
-                            "2x2 ConvTranspose rewritten as 1x1 Conv + DepthToSpace; output conv FP32",
+                            "2x2 ConvTranspose rewritten as 1x1 Conv + DepthToSpace; the input transform "
+                            "FP32 up to one quantisation at the first conv's input; output conv FP32",
             "training": {
                 "command": SCHEDULE_COMMAND[opts.schedule],
                 "schedule": opts.schedule, "schedule_text": SCHEDULE_TEXT[opts.schedule],
@@ -583,7 +584,7 @@ def portable(config: dict) -> dict:
 FULL_STEPS = {"paper": (60000, 40000, 10000), "realtime": (60000, 40000, 10000)}
 INPUT_TEXT = ("; in front of the first conv a fixed transform turns z/1023 into the three slice ratios "
               "and a log total level (4 channels), which keeps 8-bit activations well conditioned (FP32 "
-              "in training; the INT8 graph quantises its intermediate values to 8 bit too)")
+              "in training and in the INT8 graph, quantised once at the first conv's input)")
 ARCH_TEXT = {
     "paper": "Gated2Depth multi-scale U-Net: encoder 32-64-128-256-512 (two 3x3 conv + LeakyReLU 0.2 per "
              "level, 2x2 max-pool), decoder 2x2 stride-2 transposed convs + skip concatenation, 1x1 "
