@@ -41,7 +41,6 @@ LEVELS = 1024  # GD_INPUT_LEVELS: normalised slice values with whole-number dark
 LOOKUP_BYTES = 256 * LEVELS  # GD_INPUT_LOOKUP_BYTES
 INPUT_NAME = "gated_u8"  # the cut model's input: (N, H, W, 4) uint8, the first convolution's tensor
 QUANTISED_SUM, FLOAT_SUM = 0, 1  # enum gd_input_form
-FORM_NAMES = {QUANTISED_SUM: "quantised sum", FLOAT_SUM: "float"}
 
 
 class GatedInputError(RuntimeError):
