@@ -83,7 +83,8 @@ endef
 # libgdseqlock.so: the rings' seqlock (seqlock.c) as a shared library for the Python runtime, which
 # loads it with ctypes (gatedepth.seqlock) so its ring reads have acquire/release ordering on aarch64.
 # libgdinput.so: the network's input transform on raw frames (gated_input.c, gatedepth.gated_input).
-# -O3 because only there does GCC vectorise its arithmetic passes (1280x720: 2.8 ms against 7.2 ms).
+# -O3 because only there does GCC vectorise its arithmetic passes (1280x720, one run: float form 5.5 ms
+# against 15.0 ms, quantised-sum form 3.3 against 8.7 ms).
 define fw_shlib
 $(FW_BUILD)/$(1)/libgdseqlock.so: $(FW_DIR)/src/seqlock.c $(FW_DIR)/include/gatedepth/seqlock.h
 	@mkdir -p $$(@D)
