@@ -171,7 +171,7 @@ def test_bad_tables_and_frames_are_named():
     tables = read_tables(cut_model(REALTIME_MODEL.read_bytes())[0])
     bad = dataclasses.replace(tables, sum_scale=0.0, out_scale=0.0)  # not valid in either form
     with pytest.raises(GatedInputError, match="gd_gated_input_lookup_table: the tables are not valid"):
-        NativeInput(bad, (87.0, 70.0, 87.0), find_library())  # whole dark levels: the ratio table
+        NativeInput(bad, (87.0, 70.0, 87.0), find_library())  # whole dark levels: the lookup table
     broken = NativeInput(bad, (87.5, 70.0, 87.0), find_library())  # the general path
     fs = random_frame_set((8, 8), seed=12)
     with pytest.raises(GatedInputError, match="gd_gated_input: Invalid argument"):

@@ -191,6 +191,7 @@ def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arc
     import onnx
     import onnxruntime as ort
     from gatedepth.dataset import Dataset
+    from gatedepth.gated_input import FLOAT_SUM, cut_model
     from gatedepth_train.export import export_onnx
     from gatedepth_train.quantize import FrameReader, quantize_int8
 
@@ -220,7 +221,6 @@ def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arc
             upstream.append(node.op_type)
             stack.extend(node.input)
     assert "Log" in upstream and "QuantizeLinear" not in upstream and "DequantizeLinear" not in upstream
-    from gatedepth.gated_input import FLOAT_SUM, cut_model
     assert cut_model(int8.read_bytes())[0].form == FLOAT_SUM
     x = FrameReader(tiny_data, ids[-1:], dark, 16, crop=(64, 128)).get_next()["slices"]
     with torch.no_grad():
