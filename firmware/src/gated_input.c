@@ -121,16 +121,6 @@ int gd_gated_input_lookup_table(const struct gd_input_tables *t, uint8_t *table)
 	return 0;
 }
 
-/* Float form: the three ratio bytes and the level byte of one pixel from its values above dark. */
-static inline void float_pixel(const struct gd_input_tables *t, const float c[3], uint8_t level, uint8_t *o)
-{
-	const float divisor = ((c[0] + c[1]) + c[2]) + t->eps;
-
-	for (int k = 0; k < 3; k++)
-		o[k] = (uint8_t)quantise(c[k] / divisor, t->out_scale, t->out_zero);
-	o[3] = level;
-}
-
 static void general(const uint16_t *slices, const uint16_t *ambient, size_t pixels, const float dark[4],
 		    const struct gd_input_tables *t, uint8_t *out)
 {
@@ -148,9 +138,12 @@ static void general(const uint16_t *slices, const uint16_t *ambient, size_t pixe
 						   (ambient != NULL ? (float)ambient[base + i] - dark[3] : 0.0f));
 		}
 		for (size_t i = 0; i < n && t->form == GD_INPUT_FLOAT_SUM; i++) {
-			const float v[3] = {c[0][i], c[1][i], c[2][i]};
+			const float sum = (c[0][i] + c[1][i]) + c[2][i], divisor = sum + t->eps;
+			uint8_t *o = out + 4 * (base + i);
 
-			float_pixel(t, v, level_search(t, (v[0] + v[1]) + v[2]), out + 4 * (base + i));
+			for (int k = 0; k < 3; k++)
+				o[k] = (uint8_t)quantise(c[k][i] / divisor, t->out_scale, t->out_zero);
+			o[3] = level_search(t, sum);
 		}
 		for (size_t i = 0; i < n && t->form == GD_INPUT_QUANTISED_SUM; i++) {
 			const int32_t q = quantise((c[0][i] + c[1][i]) + c[2][i], t->sum_scale, t->sum_zero);

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 from gatedepth.dataset import Dataset
+from gatedepth.gated_input import nodes_for
 from gatedepth.model_runtime import normalise, pad_to_stride
 from onnxruntime.quantization import (
     CalibrationDataReader,
@@ -80,15 +81,8 @@ def output_head_nodes(model: onnx.ModelProto) -> list[str]:
 
 def input_transform_nodes(model: onnx.ModelProto) -> list[str]:
     """Names of the nodes the first Conv's input is computed by: the parameter-free input transform."""
-    producer = {o: n for n in model.graph.node for o in n.output}
     first = next(n for n in model.graph.node if n.op_type == "Conv")
-    names, stack = [], [first.input[0]]
-    while stack:
-        node = producer.get(stack.pop())
-        if node is not None and node.name not in names:
-            names.append(node.name)
-            stack.extend(node.input)
-    return names
+    return [n.name for n in nodes_for(model.graph, [first.input[0]], set())]
 
 
 def quantize_int8(fp32: Path, out: Path, reader: CalibrationDataReader) -> Path:

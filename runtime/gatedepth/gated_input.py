@@ -183,7 +183,7 @@ class NativeInput:
         return out
 
 
-def _nodes_for(graph, outputs: list[str], stop: set[str]) -> list:  # noqa: ANN001 (onnx types)
+def nodes_for(graph, outputs: list[str], stop: set[str]) -> list:  # noqa: ANN001 (onnx types)
     """The graph's nodes needed for ``outputs`` when the tensors in ``stop`` are given, in graph order."""
     producer = {o: n for n in graph.node for o in n.output}
     need: set[int] = set()
@@ -249,7 +249,7 @@ def cut_model(model_bytes: bytes) -> tuple[InputCut, bytes]:
     if axes is None or axes.tolist() != [1] or keep != 1:
         raise GatedInputError("input transform not found: the sum is not over the slices")
     if not [n for n in consumers.get(reduce.output[0], []) if n.op_type == "QuantizeLinear"]:
-        return _cut_float(model, consumers, clip, reduce, scalar)
+        return _cut_float(model, init, consumers, clip, reduce, scalar)
     q_sum = only(reduce.output[0], "QuantizeLinear")
     div = only(clip.output[0], "Div")
     if div.input[0] != clip.output[0]:
@@ -264,7 +264,7 @@ def cut_model(model_bytes: bytes) -> tuple[InputCut, bytes]:
     sum_t, ratio_t, div_t = q_sum.output[0], q_ratio.output[0], div.input[1]
 
     u8, f32 = TensorProto.UINT8, TensorProto.FLOAT
-    part_nodes = _nodes_for(g, [cat, div_t], {sum_t, ratio_t})
+    part_nodes = nodes_for(g, [cat, div_t], {sum_t, ratio_t})
     if any(x in n.input for n in part_nodes):
         raise GatedInputError("input transform not found: its later steps read the raw input directly")
     ratio_scale, ratio_zero = scalar(q_ratio.input[1]), _zero_point(q_ratio, init)
@@ -310,20 +310,20 @@ def _rest_of(model, cat: str) -> bytes:  # noqa: ANN001
 
     g = model.graph
     rest = [helper.make_node("Transpose", [INPUT_NAME], [cat], name="gated_u8_to_nchw", perm=[0, 3, 1, 2])]
-    rest += _nodes_for(g, [o.name for o in g.output], {cat})
+    rest += nodes_for(g, [o.name for o in g.output], {cat})
     if any(g.input[0].name in n.input for n in rest):
         raise GatedInputError("input transform not found: the network reads the raw input past it")
     return _model_of(model, rest, [helper.make_tensor_value_info(INPUT_NAME, TensorProto.UINT8,
                                                                    ["N", "H", "W", 4])], list(g.output))
 
 
-def _cut_float(model, consumers: dict, clip, reduce, scalar) -> tuple[InputCut, bytes]:  # noqa: ANN001
+def _cut_float(model, init: dict, consumers: dict, clip, reduce, scalar) -> tuple[InputCut, bytes]:  # noqa: ANN001
     """The float form: slices / (sum + eps) and a level of the sum alone, concatenated in that
-    order and quantised once into the tensor that only the network's DequantizeLinear nodes read."""
-    from onnx import TensorProto, helper, numpy_helper
+    order and quantised once into the tensor that only the network's DequantizeLinear nodes read.
+    ``init``, ``consumers`` and ``scalar`` are :func:`cut_model`'s."""
+    from onnx import TensorProto, helper
 
     g = model.graph
-    init = {t.name: numpy_helper.to_array(t) for t in g.initializer}
     producer = {o: n for n in g.node for o in n.output}
     x, clip_t, sum_t = g.input[0].name, clip.output[0], reduce.output[0]
 
@@ -341,14 +341,14 @@ def _cut_float(model, consumers: dict, clip, reduce, scalar) -> tuple[InputCut, 
     axis = next((a.i for a in concat.attribute if a.name == "axis"), None)
     if axis != 1 or len(concat.input) != 2 or concat.input[0] != div.output[0]:
         raise GatedInputError("input transform not found: the concatenation is not (ratios, level)")
-    level = _nodes_for(g, [concat.input[1]], {sum_t})
+    level = nodes_for(g, [concat.input[1]], {sum_t})
     if any(clip_t in n.input or x in n.input for n in level):
         raise GatedInputError("input transform not found: the level reads more than the sum")
     q_cat = only(concat.output[0], "QuantizeLinear")
     cat = q_cat.output[0]
     if not consumers.get(cat) or any(n.op_type != "DequantizeLinear" for n in consumers[cat]):
         raise GatedInputError("input transform not found: the concatenation does not feed the network")
-    part_nodes = _nodes_for(g, [cat], {clip_t})
+    part_nodes = nodes_for(g, [cat], {clip_t})
     if any(x in n.input for n in part_nodes):
         raise GatedInputError("input transform not found: its later steps read the raw input directly")
     part_nodes = [helper.make_node("Identity", ["x"], [clip_t]), *part_nodes,

@@ -191,7 +191,7 @@ def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arc
     import onnx
     import onnxruntime as ort
     from gatedepth.dataset import Dataset
-    from gatedepth.gated_input import FLOAT_SUM, cut_model
+    from gatedepth.gated_input import FLOAT_SUM, cut_model, nodes_for
     from gatedepth_train.export import export_onnx
     from gatedepth_train.quantize import FrameReader, quantize_int8
 
@@ -214,12 +214,7 @@ def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arc
     first_conv = next(n for n in qmodel.graph.node if n.op_type == "Conv")
     q_in = producer[producer[first_conv.input[0]].input[0]]
     assert q_in.op_type == "QuantizeLinear" and producer[q_in.input[0]].op_type == "Concat"
-    upstream, stack = [], [q_in.input[0]]
-    while stack:
-        node = producer.get(stack.pop())
-        if node is not None:
-            upstream.append(node.op_type)
-            stack.extend(node.input)
+    upstream = [n.op_type for n in nodes_for(qmodel.graph, [q_in.input[0]], set())]
     assert "Log" in upstream and "QuantizeLinear" not in upstream and "DequantizeLinear" not in upstream
     assert cut_model(int8.read_bytes())[0].form == FLOAT_SUM
     x = FrameReader(tiny_data, ids[-1:], dark, 16, crop=(64, 128)).get_next()["slices"]
