@@ -62,7 +62,7 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
         minutes = opts.minutes
     if finetune is not None:
         minutes = finetune["minutes"]
-        cmd += ["--lambda_gan", str(finetune["lambda_gan"])]
+        cmd += ["--lambda_gan", str(finetune["lambda_gan"]), "--lr_decay", finetune["lr_decay"]]
     cmd += ["--max_minutes", str(minutes), "--lr", str(finetune["lr"] if finetune else variant["lr"]),
             "--disc_width", str(variant["disc_width"])]
     if "p_drop_ambient" in variant:  # share of frames without the ambient exposure (dataset layout)

@@ -49,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--steps3", type=int, default=5000, help="iterations of stage 3 (self-supervised)")
     g.add_argument("--batch_size", type=int, default=4, help="per-process batch size")
     g.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (paper: 1e-4)")
+    g.add_argument("--lr_decay", choices=["none", "cosine"], default="none",
+                   help="cosine: each stage's rate falls from --lr to 0 along the stage's progress, the "
+                        "larger of its share of steps done and of its time budget used, so that a stage "
+                        "the wall-clock cap ends still ends at a low rate")
     g.add_argument("--lambda_tv", type=float, default=1e-4, help="weight of the gradient-weighted TV")
     g.add_argument("--lambda_gan", type=float, default=1e-3, help="weight of the LSGAN generator term")
     g.add_argument("--tv_vertical", type=float, default=1.0, help="TV weight of vertical gradients")

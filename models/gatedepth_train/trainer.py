@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 from collections.abc import Iterator
@@ -22,6 +23,12 @@ from .datasets import GatedDataset
 from .networks import AuxHead, PatchDiscriminator, build_generator
 from .networks.generator import MAX_DEPTH_M
 from .render import ProfileRenderer
+
+
+def cosine_lr(lr: float, step_share: float, time_share: float) -> float:
+    """The cosine-decayed rate at a stage's progress: the larger of its shares of steps and time."""
+    progress = min(1.0, max(step_share, time_share))
+    return lr * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
 class GenWithAux(nn.Module):
@@ -207,10 +214,13 @@ class Trainer:
                    disable=self.rank != 0, dynamic_ncols=True)
         t0 = time.time()
         for _ in bar:
+            if o.lr_decay == "cosine":
+                self.set_lr(cosine_lr(o.lr, self.step / max(1, n_steps), (time.time() - t_start) / budget_s))
             batch = {k: v.to(self.device, non_blocking=True) for k, v in next(sim).items()}
             out = self.supervised(batch, train_d)
             loss = out["loss_g"] if stage != 3 else o.lambda_sup3 * out["loss_g"]
             logs = {k: float(v.detach()) for k, v in out.items() if k != "fake"}
+            logs["lr"] = self.opt_g.param_groups[0]["lr"]
             if stage == 3:
                 rbatch = {k: v.to(self.device) for k, v in next(real).items()}
                 rout = self.self_supervised(rbatch)
@@ -240,6 +250,11 @@ class Trainer:
                 break
         bar.close()
         return self.step
+
+    def set_lr(self, lr: float) -> None:
+        for opt in (self.opt_g, self.opt_d):
+            for group in opt.param_groups:
+                group["lr"] = lr
 
     def stop_now(self, local: bool) -> bool:
         """All ranks stop together (rank 0 decides), so DDP collectives stay matched."""

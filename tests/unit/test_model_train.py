@@ -103,6 +103,21 @@ def test_loader_workers_draw_their_own_crops_from_frames_decoded_before_the_fork
     assert (run / "generator.pt").exists()
 
 
+def test_cosine_decay_follows_the_larger_share_of_steps_or_time_and_ends_a_capped_stage_near_zero(
+        tiny_data, tmp_path):
+    from gatedepth_train.trainer import cosine_lr
+
+    assert cosine_lr(2e-4, 0.0, 0.0) == pytest.approx(2e-4)
+    assert cosine_lr(2e-4, 0.5, 0.1) == pytest.approx(1e-4)  # half the steps done
+    assert cosine_lr(2e-4, 0.1, 0.5) == pytest.approx(1e-4)  # half the time budget used
+    assert cosine_lr(2e-4, 0.2, 3.0) == 0.0  # past the budget: not negative
+    run = tmp_path / "run"
+    Trainer(parse([*tiny_opts(tiny_data, run, "2", steps=4), "--lr", "1e-3", "--lr_decay", "cosine"])).train()
+    lrs = [json.loads(line)["lr"] for line in (run / "metrics.jsonl").read_text().splitlines()
+           if '"lr"' in line]
+    assert lrs == pytest.approx([1e-3 * 0.5 * (1 + np.cos(np.pi * k / 4)) for k in range(4)], rel=1e-3)
+
+
 def test_laser_dimming_weakens_only_the_laser_return_by_one_smooth_field_for_all_slices():
     from gatedepth.model_runtime import normalise
     from gatedepth_train.datasets.gated_dataset import dim_laser
@@ -280,6 +295,7 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     assert arg("--init") == str(work / "runs" / "realtime" / "generator.pt")
     assert (arg("--stages"), int(arg("--steps2")), float(arg("--lr"))) == ("2", ft["steps"], ft["lr"])
     assert (float(arg("--lambda_gan")), int(arg("--threads"))) == (ft["lambda_gan"], ft["threads"])
+    assert arg("--lr_decay") == ft["lr_decay"] == "cosine"
     assert int(arg("--seed")) == ft["seed_offset"]  # the training seed 0 + its offset
     assert ("realtime_finetune", ft["minutes"]) in calls
     assert peak[0] == 2  # both variants at once on 2 cores
