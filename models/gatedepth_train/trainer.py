@@ -215,7 +215,8 @@ class Trainer:
         t0 = time.time()
         for _ in bar:
             if o.lr_decay == "cosine":
-                self.set_lr(cosine_lr(o.lr, self.step / max(1, n_steps), (time.time() - t_start) / budget_s))
+                time_share = self.from_rank0((time.time() - t_start) / budget_s)  # one rate on all ranks
+                self.set_lr(cosine_lr(o.lr, self.step / max(1, n_steps), time_share))
             batch = {k: v.to(self.device, non_blocking=True) for k, v in next(sim).items()}
             out = self.supervised(batch, train_d)
             loss = out["loss_g"] if stage != 3 else o.lambda_sup3 * out["loss_g"]
@@ -258,11 +259,15 @@ class Trainer:
 
     def stop_now(self, local: bool) -> bool:
         """All ranks stop together (rank 0 decides), so DDP collectives stay matched."""
+        return bool(self.from_rank0(1.0 if local else 0.0))
+
+    def from_rank0(self, value: float) -> float:
+        """Rank 0's ``value`` on every rank (itself without DDP)."""
         if self.world == 1:
-            return local
-        flag = torch.tensor([1.0 if local else 0.0], device=self.device)
-        dist.broadcast(flag, src=0)
-        return bool(flag.item())
+            return value
+        t = torch.tensor([value], dtype=torch.float64, device=self.device)
+        dist.broadcast(t, src=0)
+        return float(t.item())
 
     # ---------------------------------------------------------------- evaluation
     @torch.no_grad()

@@ -193,11 +193,15 @@ def test_ddp_on_cpu_with_gloo_two_processes(tiny_data, tmp_path):
     run = tmp_path / "ddp"
     env = {**os.environ, "PYTHONPATH": str(REPO / "models"), "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
-           "-m", "gatedepth_train.train", *tiny_opts(tiny_data, run, "1", steps=2)]
+           "-m", "gatedepth_train.train", *tiny_opts(tiny_data, run, "1", steps=2),
+           "--lr_decay", "cosine", "--max_minutes", "30"]  # the rate's time share comes from rank 0
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["world_size"] == 2
+    lrs = [json.loads(line)["lr"] for line in (run / "metrics.jsonl").read_text().splitlines()
+           if '"lr"' in line]
+    assert len(lrs) == 2 and lrs[0] == pytest.approx(1e-4) and 0 < lrs[1] < 1e-4 / 2 + 1e-6
     assert (run / "generator.pt").exists()
 
 
