@@ -23,7 +23,7 @@ from gatedepth import MODELS_DIR, REPO_ROOT
 from gatedepth.dataset import read_simulation_meta
 from gatedepth_sim.fingerprint import simulator_fingerprint
 
-from .schedules import FINETUNE_SUFFIX, SCHEDULES, SIM_FRAMES, run_dirs
+from .schedules import SCHEDULES, SIM_FRAMES
 
 # Unlabelled real night frame for stage 3 (the repository's copy of the public Gated2Gated example).
 REAL_EXAMPLE = REPO_ROOT / "tests" / "data" / "real" / "gated2gated_example"
@@ -42,12 +42,8 @@ def sh(cmd: list[str], log: Path | None = None) -> None:
 
 
 def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: str, init: Path | None,
-              data: Path, finetune: dict | None = None) -> list[str]:
-    """The training command of one run: stages 1+2, stage 3, or with ``finetune`` (the variant's
-    fine-tune, see ``schedules``) stage 2 continued from ``init``."""
-    steps = variant["steps"] if finetune is None else (0, finetune["steps"], 0)
-    seed = opts.seed + (finetune["seed_offset"] if finetune else 0)
-    threads = finetune["threads"] if finetune else opts.threads
+              data: Path) -> list[str]:
+    steps = variant["steps"]
     launcher = [sys.executable, "-m", "gatedepth_train.train"]
     if opts.nproc > 1:
         launcher = [sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={opts.nproc}",
@@ -56,14 +52,11 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
            "--width", str(variant["width"]), "--stages", stages, "--steps1", str(steps[0]),
            "--steps2", str(steps[1]), "--steps3", str(steps[2]), "--crop_h", str(variant["crop"][0]),
            "--crop_w", str(variant["crop"][1]), "--batch_size", str(variant["batch"]),
-           "--seed", str(seed), "--threads", str(threads), "--real_path", str(opts.real)]
+           "--seed", str(opts.seed), "--threads", str(opts.threads), "--real_path", str(opts.real)]
     minutes = variant["minutes"][0 if stages != "3" else 1]
     if stages != "3" and opts.minutes is not None:
         minutes = opts.minutes
-    if finetune is not None:
-        minutes = finetune["minutes"]
-        cmd += ["--lambda_gan", str(finetune["lambda_gan"]), "--lr_decay", finetune["lr_decay"]]
-    cmd += ["--max_minutes", str(minutes), "--lr", str(finetune["lr"] if finetune else variant["lr"]),
+    cmd += ["--max_minutes", str(minutes), "--lr", str(variant["lr"]),
             "--disc_width", str(variant["disc_width"])]
     if "p_drop_ambient" in variant:  # share of frames without the ambient exposure (dataset layout)
         cmd += ["--p_drop_ambient", str(variant["p_drop_ambient"])]
@@ -90,17 +83,13 @@ def stale_dataset(data: Path, frames: int, seed: int) -> str | None:
 
 
 def train_variant(opts: argparse.Namespace, name: str, work: Path, data: Path) -> None:
-    """Stages 1+2, then stage 3 and the fine-tune from their generator; a finished run is skipped
-    (resumable)."""
+    """Stages 1+2, then stage 3 from their generator; a finished run is skipped (resumable)."""
     v = SCHEDULES[opts.schedule][name]
-    base, s3, ft = run_dirs(work, name).values()
+    base, s3 = work / "runs" / name, work / "runs" / f"{name}_stage3"
     if not (base / "generator.pt").exists():
         sh(train_cmd(opts, v, base, "1,2", None, data), log=work / f"train_{name}.log")
     if v["steps"][2] > 0 and not (s3 / "generator.pt").exists():
         sh(train_cmd(opts, v, s3, "3", base / "generator.pt", data), log=work / f"train_{name}_stage3.log")
-    if "finetune" in v and not (ft / "generator.pt").exists():
-        sh(train_cmd(opts, v, ft, "2", base / "generator.pt", data, finetune=v["finetune"]),
-           log=work / f"train_{name}{FINETUNE_SUFFIX}.log")
 
 
 def main(argv: list[str] | None = None) -> int:

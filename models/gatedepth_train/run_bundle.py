@@ -27,7 +27,6 @@ from gatedepth_sim.fingerprint import simulator_fingerprint
 
 from .make_model import main as make_model
 from .make_model import stale_dataset
-from .schedules import FINETUNE_SUFFIX, run_dirs
 
 FORMAT = "gatedepth-run-bundle/1"
 MANIFEST = "bundle.json"
@@ -132,7 +131,7 @@ def unpack(src: Path, work: Path) -> dict:
         shutil.rmtree(work / "sim")
     shutil.rmtree(work / "export", ignore_errors=True)
     for variant in manifest["variants"]:  # the runs they replace are kept aside, not deleted
-        for old in run_dirs(work, variant).values():
+        for old in (work / "runs" / variant, work / "runs" / f"{variant}_stage3"):
             if old.exists():
                 aside = work / "runs_replaced" / old.name
                 shutil.rmtree(aside, ignore_errors=True)
@@ -178,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"unpacked {', '.join(m['variants'])} ({m['schedule']} schedule) into {opts.work / 'runs'}")
     if not opts.ship:
         return 0
-    variants = [v for v in m["variants"] if not v.endswith(("_stage3", FINETUNE_SUFFIX))]
+    variants = [v for v in m["variants"] if not v.endswith("_stage3")]
     args = ["--work", str(opts.work), "--schedule", m["schedule"], "--variants", ",".join(variants),
             "--sim_frames", str(m["frames"]), "--sim_seed", str(m["seed"])]
     for flag, value in (("--out", opts.out), ("--docs", opts.docs)):

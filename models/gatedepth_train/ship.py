@@ -48,7 +48,7 @@ from .datasets import read_ids
 from .export import export_onnx, load_generator
 from .networks import GENERATORS
 from .quantize import FrameReader, quantize_int8
-from .schedules import SCHEDULE_COMMAND, SCHEDULE_TEXT, run_dirs
+from .schedules import SCHEDULE_COMMAND, SCHEDULE_TEXT
 
 TEST_SPLITS = ("test_day", "test_night")
 LSQ_ZERO_AMBIENT = "lsq_zero_ambient"  # least squares as the paper's baseline runs it (real frames)
@@ -331,9 +331,8 @@ def range_prior_for(data: Path, fingerprint: str | None, nets: dict[str, Path], 
                     calibration_id: str, out: Path) -> RangePrior:
     """The range prior of the run's dataset. Its quantile is chosen with the embedded default's
     network (the runtime applies the prior to every model): the one this run trained, else the
-    shipped one (its fine-tune where there is one: it is trained to ship). A shipped prior built
-    from the same dataset is kept when the run does not retrain the embedded default, so the cards
-    of models not retrained stay true."""
+    shipped one. A shipped prior built from the same dataset is kept when the run does not retrain
+    the embedded default, so the cards of models not retrained stay true."""
     from .range_prior import build as build_range_prior
 
     path = out / RANGE_PRIOR.name
@@ -342,7 +341,7 @@ def range_prior_for(data: Path, fingerprint: str | None, nets: dict[str, Path], 
         shipped = RangePrior.load(path)
         if shipped.card.get("data", {}).get("simulator") == fingerprint:
             return shipped
-    candidates = [f"{EMBEDDED_DEFAULT}_finetune_int8", trained, f"{EMBEDDED_DEFAULT}_shipped_int8",
+    candidates = [trained, f"{EMBEDDED_DEFAULT}_shipped_int8",
                   *(k for k in nets if k.endswith("_stage2_int8"))]
     chooser = next(k for k in candidates if k in nets)
     chooser_session = session(nets[chooser])
@@ -357,7 +356,7 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
     profiles = profiles_for(gates)
     nets: dict[str, Path] = {}
     for name in variants:
-        for tag, run in run_dirs(work, name).items():
+        for tag, run in (("stage2", work / "runs" / name), ("stage3", work / "runs" / f"{name}_stage3")):
             if (run / "generator.pt").exists():
                 for prec, path in build(work, data, name, tag, run, dark).items():
                     nets[f"{name}_{tag}_{prec}"] = path
@@ -394,18 +393,26 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
         write_png(opts.docs / "model_sim_test.png", mosaic(tiles))
 
     for name in variants:
-        tag = shipped_tag(name, results, real)
-        finetuned = tag == "finetune"
+        def d1(tag: str, name: str = name) -> float:
+            key = f"{name}_{tag}_int8"
+            vals = [res[key]["delta1"] for res in results.values() if key in res]
+            return float(np.mean(vals)) if vals else float("nan")
+        def residual(tag: str, name: str = name) -> float:
+            return float(real.get(f"{name}_{tag}_int8", {}).get("rerender_rms_dn", float("inf")))
+        # Stage 3 exists for real frames: ship it only if it explains the real frame better (lower
+        # re-rendering residual) and costs at most STAGE3_TOLERANCE_D1 of simulated delta1.
+        keep3 = (f"{name}_stage3_int8" in nets and d1("stage3") >= d1("stage2") - STAGE3_TOLERANCE_D1
+                 and residual("stage3") < residual("stage2"))
+        tag = "stage3" if keep3 else "stage2"
         src = nets[f"{name}_{tag}_int8"]
         dst = Path(opts.out) / f"gated2depth_{name}_int8.onnx"
         dst.parent.mkdir(parents=True, exist_ok=True)
         data_bytes = src.read_bytes()
         dst.write_bytes(data_bytes)
         v = schedule[name]
-        dirs = run_dirs(work, name)
-        run_dir = dirs["stage3" if tag == "stage3" else "stage2"]  # a fine-tune has its own record
+        run_dir = work / "runs" / (name if tag == "stage2" else f"{name}_stage3")
         done = {}
-        for rd in (dirs["stage2"], dirs["stage3"]):
+        for rd in (work / "runs" / name, work / "runs" / f"{name}_stage3"):
             if (rd / "results.json").exists():
                 done.update(json.loads((rd / "results.json").read_text()))
         steps_done = [int(done.get(str(k), {}).get("steps_done", 0)) for k in (1, 2, 3)]
@@ -419,10 +426,8 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
             "architecture": {"arch": v["arch"], "width": v["width"],
                              "description": ARCH_TEXT[v["arch"]] + INPUT_TEXT},
             "stages": "1,2,3" if tag == "stage3" else "1,2",
-            "finetune": finetune_record(dirs["finetune"], v["finetune"]) if finetuned else None,
             "shipped_stage_rule": "stage 3 only if it lowers the real frame's re-rendering residual and "
-                                  f"costs at most {STAGE3_TOLERANCE_D1} of simulated INT8 delta1; the "
-                                  "fine-tune only if it costs none",
+                                  f"costs at most {STAGE3_TOLERANCE_D1} of simulated INT8 delta1",
             "calibration_id": profiles.calibration_id,
             "gates": gates.to_dict(),
             "dark_levels": list(dark),
@@ -471,31 +476,6 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                                           + range_prior_markdown(card) + "\n"
                                           + real_lidar_markdown(card["metrics_real_lidar"], name))
         print(f"shipped {dst} ({len(data_bytes) / 1e6:.1f} MB, {tag})")
-
-
-def shipped_tag(name: str, results: dict[str, dict[str, dict]], real: dict[str, dict]) -> str:
-    """Which of variant ``name``'s scored INT8 runs ships: "stage2" (stages 1+2); "stage3" if it
-    explains the unlabelled real frame better (lower re-rendering residual) and costs at most
-    STAGE3_TOLERANCE_D1 of simulated delta1 (stage 3 exists for real frames); "finetune" if it costs
-    no simulated delta1 against that choice (it continues stage 2 on the same data)."""
-    def d1(tag: str) -> float:  # NaN for a run that was not scored: every comparison with it fails
-        key = f"{name}_{tag}_int8"
-        vals = [res[key]["delta1"] for res in results.values() if key in res]
-        return float(np.mean(vals)) if vals else float("nan")
-
-    def residual(tag: str) -> float:
-        return float(real.get(f"{name}_{tag}_int8", {}).get("rerender_rms_dn", float("inf")))
-    keep3 = d1("stage3") >= d1("stage2") - STAGE3_TOLERANCE_D1 and residual("stage3") < residual("stage2")
-    tag = "stage3" if keep3 else "stage2"
-    return "finetune" if d1("finetune") >= d1(tag) else tag
-
-
-def finetune_record(run: Path, spec: dict) -> dict:
-    """What a card says about the fine-tune that produced its weights: the schedule's settings, the
-    steps done and the validation after them, the run's config."""
-    stage2 = json.loads((run / "results.json").read_text()).get("2", {})
-    return {**spec, "steps_done": int(stage2.get("steps_done", 0)), "validation": stage2,
-            "config": portable(json.loads((run / "config.json").read_text()))}
 
 
 REAL_LIDAR_HEADING = "## Real frames with lidar"
@@ -618,17 +598,6 @@ ARCH_TEXT = {
 }
 
 
-def finetune_markdown(ft: dict | None) -> str:
-    """The card's sentence on the fine-tune that produced the weights ('' without one)."""
-    if not ft:
-        return ""
-    val = ft.get("validation", {}).get("val_delta1", float("nan"))
-    return (f"\nThen fine-tuned from those weights: {ft['steps_done']} more stage-2 iterations (planned "
-            f"{ft['steps']}, capped at {ft['minutes']} minutes), Adam restarted at lr {ft['lr']}, GAN weight "
-            f"{ft['lambda_gan']}, {ft['threads']} torch threads, data order seed +{ft['seed_offset']}; "
-            f"validation δ1 after it {val:.1f} %.")
-
-
 def card_markdown(card: dict, results: dict, name: str) -> str:
     t = card["training"]
     steps = " / ".join(str(s) for s in t["steps_stage1_2_3"])
@@ -683,7 +652,7 @@ clipped to [{card['output']['min_depth_m']}, {card['output']['max_depth_m']}].
 {planned}, capped at {caps} minutes for stages 1+2 / 3), batch {t['batch']}, {t['crop'][0]}x{t['crop'][1]}
 crops of full-resolution frames (full height: the crop borders are the image's borders, so pixels
 without laser signal can be decided by position), Adam lr {t['lr']}, PatchGAN base width
-{t['disc_width']} (paper 64; its loss weight is 1e-3).{finetune_markdown(card.get('finetune'))}
+{t['disc_width']} (paper 64; its loss weight is 1e-3).
 A full schedule (`--schedule full`: lr 1e-4, D width 64, 720x640 crops, GPUs, `--nproc` for DDP) is
 {full} iterations; expect clearly better numbers from it.
 Command: `{t['command']}`. Data: `{t['data']['simulator']} --frames {t['data']['frames']} --seed

@@ -257,7 +257,6 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     stale_run.mkdir(parents=True)
     (stale_run / "generator.pt").write_bytes(b"stale")
     calls: list[tuple[str, float]] = []
-    cmds: dict[str, list[str]] = {}
     running, peak = [0], [0]
 
     def fake_sh(cmd: list[str], log: Path | None = None) -> None:
@@ -277,7 +276,6 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
         run.mkdir(parents=True, exist_ok=True)
         (run / "generator.pt").write_bytes(b"")
         calls.append((run.name, float(cmd[cmd.index("--max_minutes") + 1])))
-        cmds[run.name] = cmd
         running[0] -= 1
 
     monkeypatch.setattr(make_model, "sh", fake_sh)
@@ -287,21 +285,9 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     names = [c[0] for c in calls]
     assert names[0] == "simulate"  # the stale dataset was replaced before any training
     assert "realtime" in names  # and the run trained on it was trained again
-    # The short schedule runs no stage 3 for the real-time network (its steps are 0), but its fine-tune.
-    assert sorted(names[1:]) == ["paper", "paper_stage3", "realtime", "realtime_finetune"]
+    # The short schedule runs no stage 3 for the real-time network (its steps are 0).
+    assert sorted(names[1:]) == ["paper", "paper_stage3", "realtime"]
     assert names.index("paper") < names.index("paper_stage3")  # stage 3 starts from stages 1+2
-    assert names.index("realtime") < names.index("realtime_finetune")  # and so does the fine-tune
-    ft = make_model.SCHEDULES["short"]["realtime"]["finetune"]
-    ft_cmd = cmds["realtime_finetune"]
-
-    def arg(flag: str) -> str:
-        return ft_cmd[ft_cmd.index(flag) + 1]
-    assert arg("--init") == str(work / "runs" / "realtime" / "generator.pt")
-    assert (arg("--stages"), int(arg("--steps2")), float(arg("--lr"))) == ("2", ft["steps"], ft["lr"])
-    assert (float(arg("--lambda_gan")), int(arg("--threads"))) == (ft["lambda_gan"], ft["threads"])
-    assert arg("--lr_decay") == ft["lr_decay"] == "cosine"
-    assert int(arg("--seed")) == ft["seed_offset"]  # the training seed 0 + its offset
-    assert ("realtime_finetune", ft["minutes"]) in calls
     assert peak[0] == 2  # both variants at once on 2 cores
     # A dataset from this simulator is kept; finished runs are skipped.
     calls.clear()
@@ -408,41 +394,3 @@ def test_a_run_that_does_not_retrain_the_embedded_default_keeps_its_range_prior_
     model.write_bytes(b"\0" + model.read_bytes())
     with pytest.raises(SystemExit, match="does not match its model card"):
         ship.shipped_models(out, ["realtime"])
-
-
-def test_the_fine_tune_ships_only_if_it_costs_no_simulated_delta1_and_its_card_says_what_it_did(
-        tiny_data, tmp_path, monkeypatch):
-    from gatedepth_train import ship
-    from gatedepth_train.schedules import SCHEDULES, run_dirs
-
-    def scored(**d1: float) -> dict[str, dict[str, dict]]:
-        return {split: {f"realtime_{tag}_int8": {"delta1": v + off} for tag, v in d1.items()}
-                for split, off in (("test_day", -1.0), ("test_night", 1.0))}
-    assert ship.shipped_tag("realtime", scored(stage2=90.0), {}) == "stage2"  # no fine-tune run
-    assert ship.shipped_tag("realtime", scored(stage2=90.0, finetune=90.0), {}) == "finetune"
-    assert ship.shipped_tag("realtime", scored(stage2=90.0, finetune=89.9), {}) == "stage2"
-    # Against a kept stage 3 (lower residual, within the tolerance) the fine-tune must match stage 3.
-    real = {f"realtime_{tag}_int8": {"rerender_rms_dn": rms}
-            for tag, rms in (("stage2", 9.0), ("stage3", 8.0))}
-    assert ship.shipped_tag("realtime", scored(stage2=90.0, stage3=89.8, finetune=89.7), real) == "stage3"
-    assert ship.shipped_tag("realtime", scored(stage2=90.0, stage3=89.8, finetune=89.8), real) == "finetune"
-    # A fine-tune run continues stage 2 from the stages 1+2 generator, in its own folder.
-    dirs = run_dirs(tmp_path / "work", "realtime")
-    Trainer(parse(tiny_opts(tiny_data, dirs["stage2"], "1,2", arch="realtime"))).train()
-    Trainer(parse([*tiny_opts(tiny_data, dirs["finetune"], "2", steps=2, arch="realtime"),
-                   "--init", str(dirs["stage2"] / "generator.pt"), "--lambda_gan", "0"])).train()
-    spec = SCHEDULES["short"]["realtime"]["finetune"]
-    record = ship.finetune_record(dirs["finetune"], spec)
-    assert record["steps_done"] == 2 and record["lr"] == spec["lr"]
-    assert record["config"]["init"] == "generator.pt" and record["config"]["lambda_gan"] == 0.0
-    assert "val_delta1" in record["validation"]
-    text = ship.finetune_markdown(record)
-    assert "2 more stage-2 iterations" in text and f"lr {spec['lr']}" in text
-    assert ship.finetune_markdown(None) == ""
-    # The range prior's quantile is chosen with the fine-tune, the network trained to ship.
-    built: list[str] = []
-    monkeypatch.setattr("gatedepth_train.range_prior.build", lambda *a, **k: built.append(a[2]) or "rebuilt")
-    model = REPO / "models" / "quantized" / "gated2depth_realtime_int8.onnx"
-    nets = {"realtime_stage2_int8": model, "realtime_finetune_int8": model}
-    assert ship.range_prior_for(tmp_path, "fp", nets, (87.0, 70.0, 87.0, 87.0), "cal", tmp_path) == "rebuilt"
-    assert built == ["realtime_finetune_int8"]
