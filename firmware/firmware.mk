@@ -85,6 +85,7 @@ endef
 # libgdinput.so: the network's input transform on raw frames (gated_input.c, gatedepth.gated_input).
 # -O3 because only there does GCC vectorise its arithmetic passes (1280x720, one run: float form 5.5 ms
 # against 15.0 ms, quantised-sum form 3.3 against 8.7 ms).
+# libgdrefine.so: the guided weighted median of the network's depth (depth_refine.c, gatedepth.depth_refine).
 define fw_shlib
 $(FW_BUILD)/$(1)/libgdseqlock.so: $(FW_DIR)/src/seqlock.c $(FW_DIR)/include/gatedepth/seqlock.h
 	@mkdir -p $$(@D)
@@ -92,6 +93,9 @@ $(FW_BUILD)/$(1)/libgdseqlock.so: $(FW_DIR)/src/seqlock.c $(FW_DIR)/include/gate
 $(FW_BUILD)/$(1)/libgdinput.so: $(FW_DIR)/src/gated_input.c $(FW_DIR)/include/gatedepth/gated_input.h
 	@mkdir -p $$(@D)
 	$(2) $(FW_WARN) $(3) -O3 -fPIC -shared -I$(FW_DIR)/include $$< -o $$@ -lm
+$(FW_BUILD)/$(1)/libgdrefine.so: $(FW_DIR)/src/depth_refine.c $(FW_DIR)/include/gatedepth/depth_refine.h
+	@mkdir -p $$(@D)
+	$(2) $(FW_WARN) $(3) -O3 -fPIC -shared -I$(FW_DIR)/include $$< -o $$@ -lpthread
 endef
 
 FW_OPT := -O2 -g -fno-strict-aliasing
@@ -126,12 +130,13 @@ FW_TEST_FLAVOURS := $(FW_A) $(FW_S) $(if $(filter aarch64,$(FW_HOST_ARCH)),,aarc
 .PHONY: firmware firmware-all test-firmware test-firmware-unit cppcheck-firmware fuzz-firmware-bounded \
 	bench-firmware fuzz ring-writer ring-tools ring-tools-aarch64
 
-firmware: setup $(FW_BUILD)/$(ARCH)/gatedd $(FW_BUILD)/$(ARCH)/libgdseqlock.so $(FW_BUILD)/$(ARCH)/libgdinput.so ## build gatedd (+ the runtime's libgdseqlock.so, libgdinput.so) for the host (ARCH=aarch64 to cross-compile)
-	@echo "firmware: $(FW_BUILD)/$(ARCH)/gatedd $(FW_BUILD)/$(ARCH)/libgdseqlock.so $(FW_BUILD)/$(ARCH)/libgdinput.so"
+FW_RUNTIME_LIBS := libgdseqlock.so libgdinput.so libgdrefine.so
+firmware: setup $(FW_BUILD)/$(ARCH)/gatedd $(addprefix $(FW_BUILD)/$(ARCH)/,$(FW_RUNTIME_LIBS)) ## build gatedd (+ the runtime's libgdseqlock.so, libgdinput.so, libgdrefine.so) for the host (ARCH=aarch64 to cross-compile)
+	@echo "firmware: $(FW_BUILD)/$(ARCH)/gatedd $(addprefix $(FW_BUILD)/$(ARCH)/,$(FW_RUNTIME_LIBS))"
 
 firmware-all: setup $(foreach f,$(FW_TEST_FLAVOURS),$(FW_BUILD)/$(f)/gatedd $(FW_$(f)_TESTS) $(FW_$(f)_TOOLS)) \
-	$(FW_BUILD)/$(FW_A)/libgdseqlock.so $(if $(filter aarch64,$(FW_HOST_ARCH)),,$(FW_BUILD)/aarch64/libgdseqlock.so) \
-	$(FW_BUILD)/$(FW_A)/libgdinput.so $(if $(filter aarch64,$(FW_HOST_ARCH)),,$(FW_BUILD)/aarch64/libgdinput.so)
+	$(addprefix $(FW_BUILD)/$(FW_A)/,$(FW_RUNTIME_LIBS)) \
+	$(if $(filter aarch64,$(FW_HOST_ARCH)),,$(addprefix $(FW_BUILD)/aarch64/,$(FW_RUNTIME_LIBS)))
 
 # The ring test-vector writer the Python ring tests run (prints nothing; builds quietly).
 ring-writer: $(FW_BUILD)/$(FW_A)/tests/ring_writer
@@ -175,7 +180,7 @@ fuzz-firmware-bounded: setup $(FW_FUZZERS)
 test-firmware: setup test-firmware-unit cppcheck-firmware fuzz-firmware-bounded ## firmware unit tests: sanitizers, cppcheck, qemu-aarch64, bounded fuzz
 
 # gatedepth bench's depth-service figures run the real gatedd in host mode.
-bench-python: $(FW_BUILD)/$(FW_A)/gatedd $(FW_BUILD)/$(FW_A)/libgdseqlock.so
+bench-python: $(FW_BUILD)/$(FW_A)/gatedd $(FW_BUILD)/$(FW_A)/libgdseqlock.so $(FW_BUILD)/$(FW_A)/libgdrefine.so
 
 # The loop-jitter figures: the native gatedd and (off aarch64 hosts) the aarch64 one under qemu-user.
 FW_JITTER_ARGS := --gatedd $(FW_BUILD)/$(FW_A)/gatedd \

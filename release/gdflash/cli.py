@@ -24,12 +24,14 @@ from gdflash import CACHE, DIST, HW_UPDATE, REPO, FlashError, bundle, disk, ecu,
 
 DEFAULT_GATEDD = REPO / "build" / "firmware" / "aarch64" / "gatedd"
 # The Python runtime's C libraries on the ECU, built beside gatedd by `make firmware`; the slot's
-# bin/gatedepth points GATEDEPTH_SEQLOCK_LIB / GATEDEPTH_INPUT_LIB at their lib/ copies. The rings'
-# seqlock (gatedepth.seqlock) is required; the network's input transform (gatedepth.gated_input)
-# makes the decode faster and the runtime runs the graph's own without it.
+# bin/gatedepth points GATEDEPTH_SEQLOCK_LIB / GATEDEPTH_INPUT_LIB / GATEDEPTH_REFINE_LIB at their lib/
+# copies. The rings' seqlock (gatedepth.seqlock) is required; the network's input transform
+# (gatedepth.gated_input) and the depth refinement (gatedepth.depth_refine) make the decode faster,
+# and the runtime computes the same without them.
 SEQLOCK_LIB = "libgdseqlock.so"
 INPUT_LIB = "libgdinput.so"
-RUNTIME_LIBS = (SEQLOCK_LIB, INPUT_LIB)
+REFINE_LIB = "libgdrefine.so"
+RUNTIME_LIBS = (SEQLOCK_LIB, INPUT_LIB, REFINE_LIB)
 REMOTE_DIR = "/var/tmp/gatedepth-update"
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from gatedepth import MODELS_DIR
 from gatedepth.card_file import card_mismatch, card_path_for
+from gatedepth.depth_refine import DEPTH_REFINE, DepthRefineError, DepthRefiner, RefineParams, load_params
 from gatedepth.gated_input import (
     INPUT_NAME,
     LIB_NAME,
@@ -153,7 +154,8 @@ class ModelDecoder:
 
     def __init__(self, model_path: Path | None = None, threads: int = 0, spin: bool = True,
                  range_prior: RangePrior | Path | None = RANGE_PRIOR, fast_graph: str = "now",
-                 on_fast_graph: Callable[[str], None] | None = None) -> None:
+                 on_fast_graph: Callable[[str], None] | None = None,
+                 refine: RefineParams | Path | None = DEPTH_REFINE) -> None:
         """``threads``: onnxruntime intra-op threads (0 = all cores). ``spin``: let them busy-wait
         between runs (onnxruntime's default); turn it off when other work shares the cores right
         after each run (the fused decoder's per-pixel fit), or the waiting threads steal their time.
@@ -161,6 +163,9 @@ class ModelDecoder:
         (:mod:`gatedepth.range_prior`; default the shipped one, None = the network's answer alone).
         A corrupt prior is refused; a missing one, or one built for another calibration, means the
         network alone (``range_prior_note`` says why).
+        ``refine``: then moves depth edges onto the slices' edges (:mod:`gatedepth.depth_refine`;
+        default the shipped parameters, None = not), on ``threads`` threads; onnxruntime's then do
+        not spin. A corrupt card is refused, a missing one means no refinement (``refine_note``).
         ``fast_graph``: build the faster equivalent graph (:meth:`network_depth`) "now", in the
         "background" (it decodes on the graph as shipped until the faster one is checked; importing
         onnx alone takes 0.6 s on the host, far longer on an emulated ECU), "deferred" (in the
@@ -184,8 +189,10 @@ class ModelDecoder:
         if why is not None:
             raise ModelIntegrityError(f"{why}; the file is corrupt or was replaced without a new card — "
                                       "refusing to load it")
-        # exact INT8 on every CPU (gatedepth.ort_options)
-        opts = session_options(threads, spin, model=data)
+        self.refiner, self.refine_note = self._refiner(refine, threads)
+        # exact INT8 on every CPU (gatedepth.ort_options); the refinement's threads run right after
+        # each network run, so onnxruntime's must not spin then
+        opts = session_options(threads, spin and self.refiner is None, model=data)
         try:
             self.session = ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types
@@ -299,6 +306,20 @@ class ModelDecoder:
                           "the network's answer alone")
         return prior, f"{prior.card.get('file', 'range prior')} (quantile {prior.quantile:g})"
 
+    @staticmethod
+    def _refiner(refine: RefineParams | Path | None, threads: int) -> tuple[DepthRefiner | None, str]:
+        if refine is None:
+            return None, "not used"
+        try:
+            if not isinstance(refine, RefineParams):
+                if not Path(refine).exists():
+                    return None, f"{refine}: missing, the depth is not refined"
+                refine, _ = load_params(Path(refine))
+            refiner = DepthRefiner(refine, threads=threads)
+        except DepthRefineError as exc:
+            raise ModelIntegrityError(str(exc)) from exc
+        return refiner, refiner.note
+
     @property
     def calibration_id(self) -> str:
         return self.card.calibration_id
@@ -380,7 +401,10 @@ class ModelDecoder:
         depth = np.ascontiguousarray(out[0, 0, :h, :w], dtype=np.float32)  # a view when nothing was padded
         np.clip(depth, self.card.min_depth_m, self.card.max_depth_m, out=depth)  # the output is ours
         valid = np.isfinite(depth)
-        if valid.all():
-            # a broken answer stays visible as such: the prior only shapes finite depth
-            return (self.range_prior.apply(depth, slices) if self.range_prior is not None else depth), valid
-        return np.where(valid, depth, np.float32(0.0)), valid
+        if not valid.all():  # a broken answer stays visible as such: prior and refinement shape finite depth
+            return np.where(valid, depth, np.float32(0.0)), valid
+        if self.range_prior is not None:
+            depth = self.range_prior.apply(depth, slices)
+        if self.refiner is not None:
+            depth = self.refiner.refine(depth, slices)
+        return depth, valid

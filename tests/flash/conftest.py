@@ -241,7 +241,7 @@ def depth_vm(flash_env: FlashEnv, tmp_path: Path, request: pytest.FixtureRequest
     frame and depth rings): the ECU that full bundles run on."""
     if flash_env.image_python is None:
         pytest.skip(
-            "full bundles need the aarch64 gatedd, libgdseqlock.so and libgdinput.so "
+            "full bundles need the aarch64 gatedd, libgdseqlock.so, libgdinput.so and libgdrefine.so "
             "(make firmware ARCH=aarch64)")
     yield from _vm(flash_env, flash_env.image_python, tmp_path, request, memory_mib=1024)
 

@@ -93,7 +93,8 @@ CAMERA = (
 READBACK = (
     f"PYTHONPATH={SITE} GATEDEPTH_SEQLOCK_LIB=/opt/gatedepth/lib/libgdseqlock.so "
     f"python3.11 {BENCH}/ecu_depth.py --count {{count}} --timeout 150 --out /mnt/job/depth; "
-    "grep 'decoder graph' /run/gatedepth/depth.log; tail -n 2 /run/gatedepth/depth.log; "
+    "grep -e 'decoder graph' -e 'depth refinement' /run/gatedepth/depth.log; "
+    "tail -n 2 /run/gatedepth/depth.log; "
     "tail -n 1 /run/gatedepth/camera.log; "
     "candump -L -n 3 -T 2000 vcan0,402:7FF "
     "| sh /usr/lib/gatedepth/can-decode /opt/gatedepth/hw/can/gatedepth.dbc DepthStatus"
@@ -123,6 +124,9 @@ def test_full_bundle_runs_camera_to_depth_on_the_ecu_and_is_confirmed_on_its_dep
     fast = ("serve: decoder graph: input transform in /opt/gatedepth/lib/libgdinput.so, upsampling in NHWC "
             "(prepared in gated2depth_realtime_int8.fast/) (equal to the graph's")
     assert fast in trial.text, trial.text[-3000:]
+    # and the depth refinement runs in the slot's C library
+    assert "serve: depth refinement: guided median" in trial.text, trial.text[-3000:]
+    assert "in /opt/gatedepth/lib/libgdrefine.so" in trial.text, trial.text[-3000:]
     out = depth_vm.job_dir / "depth"
     meta = json.loads((out / "depth.json").read_text())
     card = model_card()
@@ -303,7 +307,7 @@ def test_bundle_manifest_pins_every_file_and_the_signature_covers_it(flash_env: 
         assert f"models/{card.name}" in meta["files"]
         assert any(k.startswith("model.") for k in meta)
     assert "hw/update/ecu-app-start" in meta["files"] and "bin/gatedepth" in meta["files"]
-    assert "lib/libgdseqlock.so" in meta["files"] and "lib/libgdinput.so" in meta["files"]
+    assert {"lib/libgdseqlock.so", "lib/libgdinput.so", "lib/libgdrefine.so"} <= set(meta["files"])
     prepared = ("fast_graph.json", "graph.onnx", "input_part.onnx")  # prepared here: the slot has no onnx
     for stem in ("gated2depth_realtime_int8", "gated2depth_paper_int8"):
         assert {f"models/{stem}.fast/{f}" for f in prepared} <= set(meta["files"])

@@ -114,6 +114,7 @@ def test_exec_start_is_what_gatedepth_serve_accepts():
     launcher = (REPO_ROOT / "release" / "slot" / "bin" / "gatedepth").read_text()
     assert "GATEDEPTH_SEQLOCK_LIB=${GATEDEPTH_SEQLOCK_LIB:-$slot/lib/libgdseqlock.so}" in launcher
     assert "GATEDEPTH_INPUT_LIB=${GATEDEPTH_INPUT_LIB:-$slot/lib/libgdinput.so}" in launcher
+    assert "GATEDEPTH_REFINE_LIB=${GATEDEPTH_REFINE_LIB:-$slot/lib/libgdrefine.so}" in launcher
 
 
 def test_ecu_without_systemd_starts_the_depth_service_as_the_unit_does():

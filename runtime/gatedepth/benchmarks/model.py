@@ -160,8 +160,8 @@ def matmul_integer_tops() -> float:
 def decoder_ms(path: Path, frame_sets: list[np.ndarray], repeats: int, threads: int = 0,
                range_prior: bool = True) -> float:
     """What the runtime pays per frame set: ModelDecoder.decode (ambient/dark subtraction,
-    normalisation, padding, network, crop, clip, the range prior on pixels without laser signal)
-    on raw uint16 images; ``range_prior=False``: the network's answer alone."""
+    normalisation, padding, network, crop, clip, the range prior on pixels without laser signal, the
+    depth refinement) on raw uint16 images; ``range_prior=False``: without the range prior."""
     from gatedepth.gates import default_gates
     from gatedepth.model_runtime import ModelDecoder
 
@@ -170,26 +170,50 @@ def decoder_ms(path: Path, frame_sets: list[np.ndarray], repeats: int, threads: 
     return time_ms(lambda z: dec.decode(z[:3], z[3], gates), frame_sets, repeats)
 
 
+def alternating_ms(decoders: list, frame_sets: list[np.ndarray], repeats: int) -> list[float]:
+    """Median ms of ModelDecoder.decode for each decoder, alternating frame by frame so that all see
+    the same machine (the first round is the warm-up)."""
+    from gatedepth.gates import default_gates
+
+    gates = default_gates()
+    times: list[list[float]] = [[] for _ in decoders]
+    for k in range(repeats + 1):
+        z = frame_sets[k % len(frame_sets)]
+        for i, dec in enumerate(decoders):
+            t0 = time.perf_counter()
+            dec.decode(z[:3], z[3], gates)
+            if k:
+                times[i].append(time.perf_counter() - t0)
+    return [float(np.median(t) * 1e3) for t in times]
+
+
 def fast_and_shipped_ms(path: Path, frame_sets: list[np.ndarray], repeats: int,
                         threads: int = 0) -> tuple[float, float]:
     """ModelDecoder.decode with the faster equivalent graph and with the graph as shipped (the same
-    metres, bit for bit), alternating frame by frame so that both see the same machine: medians."""
-    from gatedepth.gates import default_gates
+    metres, bit for bit), side by side: medians."""
     from gatedepth.model_runtime import ModelDecoder
 
     fast = ModelDecoder(path, threads=threads)
     if fast.fast_session is None:
         print(f"bench: {path.name}: {fast.graph_note}", flush=True)
-    shipped, gates = ModelDecoder(path, threads=threads, fast_graph="off"), default_gates()
-    times: dict[int, list[float]] = {0: [], 1: []}
-    for k in range(repeats + 1):  # the first of each is the warm-up
-        z = frame_sets[k % len(frame_sets)]
-        for i, dec in enumerate((fast, shipped)):
-            t0 = time.perf_counter()
-            dec.decode(z[:3], z[3], gates)
-            if k:
-                times[i].append(time.perf_counter() - t0)
-    return float(np.median(times[0]) * 1e3), float(np.median(times[1]) * 1e3)
+    fast_ms, shipped_ms = alternating_ms([fast, ModelDecoder(path, threads=threads, fast_graph="off")],
+                                         frame_sets, repeats)
+    return fast_ms, shipped_ms
+
+
+def refine_ms(path: Path, frame_sets: list[np.ndarray], repeats: int,
+              threads: int = 0) -> tuple[float, float]:
+    """ModelDecoder.decode with and without the depth refinement (gatedepth.depth_refine), side by
+    side."""
+    from gatedepth.model_runtime import ModelDecoder
+
+    with_refine = ModelDecoder(path, threads=threads)
+    if with_refine.refiner is None:
+        return float("nan"), float("nan")
+    print(f"bench: {path.name}: depth refinement {with_refine.refine_note}", flush=True)
+    without = ModelDecoder(path, threads=threads, refine=None)
+    on, off = alternating_ms([with_refine, without], frame_sets, repeats)
+    return on, off
 
 
 def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
@@ -222,6 +246,9 @@ def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
         out["ms_decoder_end_to_end"], out["ms_decoder_graph_as_shipped"] = both
         out["ms_decoder_end_to_end_1thread"], out["ms_decoder_graph_as_shipped_1thread"] = one
         out["ms_decoder_without_range_prior"] = decoder_ms(path, frame_sets, repeats, range_prior=False)
+        for suffix, threads in (("", 0), ("_1thread", 1)):
+            on, off = refine_ms(path, frame_sets, repeats, threads)
+            out[f"ms_decoder_refined{suffix}"], out[f"ms_decoder_unrefined{suffix}"] = on, off
     return out
 
 
@@ -283,6 +310,11 @@ def summary_text(r: dict) -> str:
                 bare = m["ms_decoder_without_range_prior"]
                 lines.append(f"{'':9s} without the range prior {bare:.1f} ms: the prior costs "
                              f"{e2e - bare:+.1f} ms ({e2e / bare:.3f}x)")
+            if np.isfinite(m.get("ms_decoder_refined", float("nan"))):
+                for suffix, label in (("", "all cores"), ("_1thread", "1 thread")):
+                    on, off = m[f"ms_decoder_refined{suffix}"], m[f"ms_decoder_unrefined{suffix}"]
+                    lines.append(f"{'':9s} depth refinement ({label}, side by side): {on:.0f} against "
+                                 f"{off:.0f} ms without, {on - off:+.1f} ms ({on / off:.2f}x)")
         lines.append(f"{'':9s} convs {m['conv_gmacs_per_frame']:.1f} GMAC, {m['int8_conv_ms']:.0f} ms -> "
                      f"{m['int8_conv_tops']:.2f} int8 TOPS")
     lines.append(f"MatMulInteger {MATMUL_MKN}: {r['matmulinteger_tops']:.2f} int8 TOPS")

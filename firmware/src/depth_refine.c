@@ -1,0 +1,235 @@
+/*
+ * Guided weighted median of a depth image (depth_refine.h). Most pixels lie on smooth surfaces,
+ * where their neighbours' depths differ by less than flat_ratio: those keep their depth without a
+ * median, and only the pixels near a depth edge pay for weights and a sort.
+ */
+#include "gatedepth/depth_refine.h"
+
+#include <errno.h>
+#include <pthread.h>
+#include <string.h>
+
+size_t gd_refine_params_size(void) { return sizeof(struct gd_refine_params); }
+
+static int params_ok(const struct gd_refine_params *p, const uint32_t *weights)
+{
+	if (p->radius < 0 || p->step < 1 || p->radius % p->step != 0)
+		return 0;
+	if (p->radius / p->step > 8) /* more than 17 x 17 = GD_REFINE_MAX_TAPS neighbours */
+		return 0;
+	if (p->threads > GD_REFINE_MAX_THREADS)
+		return 0;
+	if (p->shift < 0 || p->shift > 62 || p->n_weights < 1 || weights[0] == 0)
+		return 0;
+	for (int32_t i = 0; i < p->n_weights; i++)
+		if (weights[i] > GD_REFINE_WEIGHT_MAX)
+			return 0;
+	return p->flat_ratio >= 1.0f; /* false for NaN too */
+}
+
+static inline size_t clamp_index(ptrdiff_t i, size_t n)
+{
+	return i < 0 ? 0 : ((size_t)i >= n ? n - 1 : (size_t)i);
+}
+
+/*
+ * The weighted median of the taps key[0..n): each key is a depth's bits (positive floats order as
+ * their bits do) above its weight, total their weights. Returns the depth of the smallest key whose
+ * keys at or below it weigh at least half of the total: the smallest depth with that property, as
+ * ties in depth are next to each other in key order. Quickselect with three-way partitions that
+ * do not branch on the data (the taps' order is random to a branch predictor); base is the weight
+ * of the keys already known to lie below every key left, and stays below half of the total.
+ */
+static float weighted_median(uint64_t *key, int n, uint32_t total)
+{
+	uint64_t below[GD_REFINE_MAX_TAPS], above[GD_REFINE_MAX_TAPS];
+	uint64_t *set = key;
+	uint32_t base = 0;
+	uint64_t pivot;
+
+	for (;;) {
+		pivot = set[n / 2];
+		int nb = 0, na = 0;
+		uint32_t wb = 0, we = 0;
+		for (int i = 0; i < n; i++) {
+			const uint64_t k = set[i];
+			const uint32_t wt = (uint32_t)k;
+			below[nb] = k;
+			above[na] = k;
+			nb += k < pivot;
+			na += k > pivot;
+			wb += k < pivot ? wt : 0u;
+			we += k == pivot ? wt : 0u;
+		}
+		if (2u * (base + wb) >= total) { /* below is not empty: base alone is under half */
+			memcpy(key, below, (size_t)nb * sizeof *key);
+			set = key;
+			n = nb;
+		} else if (2u * (base + wb + we) >= total) {
+			break;
+		} else {
+			base += wb + we;
+			memcpy(key, above, (size_t)na * sizeof *key);
+			set = key;
+			n = na;
+		}
+	}
+	const uint32_t bits = (uint32_t)(pivot >> 32);
+	float d;
+	memcpy(&d, &bits, sizeof d);
+	return d;
+}
+
+/* One thread's share of the image: rows y0, y0 + stride, ... (interleaved: depth edges gather in
+ * some parts of the image, and interleaved rows share them out evenly). */
+struct share {
+	const float *depth;
+	const uint16_t *slices;
+	size_t h, w;
+	const struct gd_refine_params *p;
+	const uint32_t *weights;
+	float *out;
+	size_t y0, stride;
+};
+
+/* Tap ky's row of pixel row y, and tap kx's column of pixel column x, border repeated. */
+static inline size_t tap_row(const struct share *j, size_t y, int ky)
+{
+	return clamp_index((ptrdiff_t)y - j->p->radius + ky * j->p->step, j->h);
+}
+
+static inline size_t tap_col(const struct share *j, size_t x, int kx)
+{
+	return clamp_index((ptrdiff_t)x - j->p->radius + kx * j->p->step, j->w);
+}
+
+#define CHUNK 256 /* pixels of a row whose window extremes are found together */
+
+/* flat[i] for pixels x0 .. x0 + n - 1 of a row whose taps' rows are rows[]: whether every tap is within
+ * flat_ratio of every other (the pixel keeps its depth). Columns inside [r, w - r) are direct
+ * offsets, taps outermost, so that the compiler vectorises over the pixels; the border clamps. */
+static void flat_run(const struct share *j, const float *const *rows, int side, size_t x0, size_t n,
+		     unsigned char *flat)
+{
+	const size_t r = (size_t)j->p->radius, step = (size_t)j->p->step;
+	float lo[CHUNK], hi[CHUNK];
+	for (size_t i = 0; i < n; i++)
+		lo[i] = hi[i] = rows[0][x0 + i];
+	if (x0 >= r && x0 + n + r <= j->w) {
+		for (int ky = 0; ky < side; ky++) {
+			for (int kx = 0; kx < side; kx++) {
+				const float *t = rows[ky] + x0 + (size_t)kx * step - r;
+				for (size_t i = 0; i < n; i++) {
+					lo[i] = t[i] < lo[i] ? t[i] : lo[i];
+					hi[i] = t[i] > hi[i] ? t[i] : hi[i];
+				}
+			}
+		}
+	} else {
+		for (int ky = 0; ky < side; ky++) {
+			for (int kx = 0; kx < side; kx++) {
+				for (size_t i = 0; i < n; i++) {
+					const float d = rows[ky][tap_col(j, x0 + i, kx)];
+					lo[i] = d < lo[i] ? d : lo[i];
+					hi[i] = d > hi[i] ? d : hi[i];
+				}
+			}
+		}
+	}
+	for (size_t i = 0; i < n; i++)
+		flat[i] = hi[i] <= lo[i] * j->p->flat_ratio;
+}
+
+/* The weighted median of pixel (y, x)'s taps. */
+static float refine_pixel(const struct share *j, const size_t *rows, int side, size_t y, size_t x)
+{
+	const struct gd_refine_params *p = j->p;
+	const size_t plane = j->h * j->w, at = y * j->w + x;
+	const uint16_t *s0 = j->slices, *s1 = s0 + plane, *s2 = s1 + plane;
+	const int64_t g0 = s0[at], g1 = s1[at], g2 = s2[at];
+	uint64_t key[GD_REFINE_MAX_TAPS];
+	uint32_t total = 0;
+	int n = 0;
+
+	const int inside = x >= (size_t)p->radius && x + (size_t)p->radius < j->w;
+	for (int ky = 0; ky < side; ky++) {
+		for (int kx = 0; kx < side; kx++) {
+			const size_t q = rows[ky] + (inside ? x - (size_t)p->radius + (size_t)(kx * p->step)
+							    : tap_col(j, x, kx));
+			const int64_t e0 = s0[q] - g0, e1 = s1[q] - g1, e2 = s2[q] - g2;
+			const uint64_t i = (uint64_t)(e0 * e0 + e1 * e1 + e2 * e2) >> p->shift;
+			const uint32_t wt = i < (uint64_t)p->n_weights ? j->weights[i] : 0u;
+			uint32_t bits;
+			memcpy(&bits, j->depth + q, sizeof bits);
+			key[n++] = (uint64_t)bits << 32 | wt;
+			total += wt;
+		}
+	}
+	return weighted_median(key, n, total);
+}
+
+/* The pixel runs of a row: the left border, the interior in chunks, the right border. */
+static size_t run_end(const struct share *j, size_t x)
+{
+	const size_t r = (size_t)j->p->radius;
+	if (x < r)
+		return r < j->w ? r : j->w;
+	const size_t interior_end = j->w > r ? j->w - r : j->w;
+	if (x < interior_end)
+		return x + CHUNK < interior_end ? x + CHUNK : interior_end;
+	return x + CHUNK < j->w ? x + CHUNK : j->w;
+}
+
+static void *run_share(void *arg)
+{
+	const struct share *j = arg;
+	const int side = 2 * (j->p->radius / j->p->step) + 1;
+	const float *rows[17];
+	size_t row_at[17];
+	unsigned char flat[CHUNK];
+
+	for (size_t y = j->y0; y < j->h; y += j->stride) {
+		for (int k = 0; k < side; k++) {
+			row_at[k] = tap_row(j, y, k) * j->w;
+			rows[k] = j->depth + row_at[k];
+		}
+		for (size_t x0 = 0; x0 < j->w;) {
+			const size_t x1 = run_end(j, x0);
+			flat_run(j, rows, side, x0, x1 - x0, flat);
+			for (size_t x = x0; x < x1; x++) {
+				const size_t at = y * j->w + x;
+				j->out[at] = flat[x - x0] ? j->depth[at] : refine_pixel(j, row_at, side, y, x);
+			}
+			x0 = x1;
+		}
+	}
+	return NULL;
+}
+
+int gd_refine_depth(const float *depth, const uint16_t *slices, size_t h, size_t w,
+		    const struct gd_refine_params *p, const uint32_t *weights, float *out)
+{
+	if (!depth || !slices || !p || !weights || !out || h == 0 || w == 0 || !params_ok(p, weights)) {
+		errno = EINVAL;
+		return -1;
+	}
+	/* shares 1.. on their own threads, share 0 here; a share whose thread cannot start runs here
+	 * too, so the depth never depends on the threads */
+	const int n = (int)(p->threads < 1 ? 1 : ((size_t)p->threads > h ? h : (size_t)p->threads));
+	struct share shares[GD_REFINE_MAX_THREADS];
+	pthread_t tid[GD_REFINE_MAX_THREADS];
+	int started[GD_REFINE_MAX_THREADS] = {0};
+
+	for (int i = 0; i < n; i++)
+		shares[i] = (struct share){depth, slices, h, w, p, weights, out, (size_t)i, (size_t)n};
+	for (int i = 1; i < n; i++)
+		started[i] = pthread_create(&tid[i], NULL, run_share, &shares[i]) == 0;
+	run_share(&shares[0]);
+	for (int i = 1; i < n; i++) {
+		if (started[i])
+			pthread_join(tid[i], NULL);
+		else
+			run_share(&shares[i]);
+	}
+	return 0;
+}
