@@ -166,6 +166,7 @@ def build(data: Path, model: Path, out: Path, max_frames: int = 0, docs: Path | 
     card = {
         "params": params[chosen].as_dict(),
         "model": model.name,
+        "model_sha256": dec.card.sha256,
         "calibration_id": dec.card.calibration_id,
         "command": ("PYTHONPATH=runtime:models python -m gatedepth_train.depth_refine --data DATASET "
                     f"--model models/quantized/{model.name} --out models/quantized/{out.name}"),
@@ -176,7 +177,7 @@ def build(data: Path, model: Path, out: Path, max_frames: int = 0, docs: Path | 
                       f"{TIE_D1} point of the best, the largest flat ratio"),
         "validation": {k: rounded(v) for k, v in table.items()},
         "test": test,
-        "hil_drive": drive(dec, refiner),
+        "hil_drive": drive(dec, refiner, frames=min(max_frames, 6) if max_frames else 6),
         "real_frames_validation_only": real_frames(dec, refiner, docs=docs),
     }
     out.write_text(json.dumps(card, indent=1) + "\n")

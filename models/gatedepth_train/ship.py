@@ -24,6 +24,7 @@ from gatedepth import REPO_ROOT
 from gatedepth.card_file import card_mismatch, card_path_for, sha256_of
 from gatedepth.dataset import Dataset, read_simulation_meta
 from gatedepth.decoders import LsqDecoder
+from gatedepth.depth_refine import DEPTH_REFINE
 from gatedepth.gates import GateConfig, default_gates
 from gatedepth.measurement import default_sensor
 from gatedepth.metrics import (
@@ -476,6 +477,12 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                                           + range_prior_markdown(card) + "\n"
                                           + real_lidar_markdown(card["metrics_real_lidar"], name))
         print(f"shipped {dst} ({len(data_bytes) / 1e6:.1f} MB, {tag})")
+    if EMBEDDED_DEFAULT in variants:  # chosen with the embedded default as the runtime decodes it
+        from .depth_refine import build as build_depth_refine
+
+        build_depth_refine(data, Path(opts.out) / f"gated2depth_{EMBEDDED_DEFAULT}_int8.onnx",
+                           Path(opts.out) / DEPTH_REFINE.name, max_frames=getattr(opts, "eval_frames", 0),
+                           docs=opts.docs)
 
 
 REAL_LIDAR_HEADING = "## Real frames with lidar"
@@ -552,7 +559,8 @@ def range_prior_markdown(card: dict) -> str:
 The runtime (`ModelDecoder`: `infer`, `serve`, `--method fused`, the HIL rig) clips this network's
 depth on pixels without laser signal (max - min over the slices < 55 DN) into the range their image
 position allows. Pixels with laser signal keep the network's answer. Rows `+range_prior` are the
-runtime's output, the others the network alone.
+network with the prior, the others the network alone. The runtime then also moves depth edges onto
+the slices' edges (`gatedepth.depth_refine`, with its own card `depth_refine.json`).
 - Range: quantiles {ref['quantile']:g} and {1 - ref['quantile']:g} of the depth at that position over the
   simulated training drives, per {ref['cell']}x{ref['cell']}-pixel block (`gatedepth.range_prior`).
 - File: `{ref['file']}`, sha256 `{ref['sha256']}`.

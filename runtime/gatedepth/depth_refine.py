@@ -7,7 +7,7 @@ the background's. So each pixel's depth becomes the weighted median of the depth
 distance between its three raw slice values and the pixel's own (width ``sigma_dn``). Neighbours
 that look like the pixel decide, and the answer is always one of their depths: no new values are
 made up across the edge. Where the neighbours' depths are all within ``flat_ratio`` of each other
-(a smooth surface) the depth is kept, which also bounds the change there.
+(a smooth surface) the depth is kept as it is; that is most pixels, and the cost is the rest's.
 
 The parameters are chosen on the simulated validation split by ``gatedepth_train.depth_refine``
 and ship as a card (``models/quantized/depth_refine.json``: the parameters, the validation table
@@ -34,9 +34,9 @@ from gatedepth import MODELS_DIR, native
 DEPTH_REFINE = MODELS_DIR / "depth_refine.json"
 LIB_NAME = "libgdrefine.so"
 ENV = "GATEDEPTH_REFINE_LIB"
-MAX_TAPS = 289  # GD_REFINE_MAX_TAPS
+MAX_TAPS = 289  # GD_REFINE_MAX_TAPS (depth_refine.h; a test keeps them equal)
 MAX_THREADS = 16  # GD_REFINE_MAX_THREADS
-WEIGHT_ONE = 1 << 16  # a neighbour that looks exactly like the pixel
+WEIGHT_ONE = 1 << 16  # a neighbour that looks exactly like the pixel (at most GD_REFINE_WEIGHT_MAX)
 MAX_WEIGHTS = 1024  # table entries: the squared DN distance is binned so the Gaussian's tail fits
 
 

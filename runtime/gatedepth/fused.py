@@ -349,7 +349,9 @@ class FusedDecoder:
     """The INT8 network's depth refined by the slices' likelihood (``--method fused``).
 
     ``threads`` is shared: onnxruntime's intra-op threads for the network, then as many workers
-    for the per-pixel fit (0 = all cores). Bound to the network's gates like :class:`ModelDecoder`
+    for the per-pixel fit (0 = all cores). Its network runs without the depth refinement
+    (:mod:`gatedepth.depth_refine`): its frame budget has no room for it (the refinement costs
+    about as much as a quarter of the network here). Bound to the network's gates like :class:`ModelDecoder`
     (:class:`gatedepth.decoders.DecoderChooser` falls back to least squares for other gates).
     """
 
@@ -359,7 +361,8 @@ class FusedDecoder:
                  prior: PriorWidth | None = None, iterations: int = 1,
                  model: ModelDecoder | None = None) -> None:
         self.model = model if model is not None else ModelDecoder(
-            model_path if model_path is not None else REALTIME_MODEL, threads=threads, spin=False)
+            model_path if model_path is not None else REALTIME_MODEL, threads=threads, spin=False,
+            refine=None)
         self.sensor = sensor if sensor is not None else default_sensor()
         self.prior = prior if prior is not None else PriorWidth()
         self.iterations = iterations

@@ -12,10 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gatedepth import REPO_ROOT
+from gatedepth import REPO_ROOT, c_header
 from gatedepth.dataset import Dataset
 from gatedepth.depth_refine import (
     DEPTH_REFINE,
+    MAX_TAPS,
+    MAX_THREADS,
     WEIGHT_ONE,
     DepthRefineError,
     DepthRefiner,
@@ -100,6 +102,13 @@ def test_every_answer_is_a_neighbours_depth_and_smooth_surfaces_keep_theirs():
         assert out[y, x] in window
     smooth = (10.0 + 0.01 * rng.random((24, 31))).astype(np.float32)  # within 1.1 everywhere
     assert np.array_equal(refine_numpy(smooth, slices, p), smooth)
+
+
+def test_the_limits_are_the_c_headers():
+    header = REPO_ROOT / "firmware" / "include" / "gatedepth" / "depth_refine.h"
+    d = c_header.parse_header(header, "GD_REFINE_")
+    assert (d["GD_REFINE_MAX_TAPS"], d["GD_REFINE_MAX_THREADS"]) == (MAX_TAPS, MAX_THREADS)
+    assert d["GD_REFINE_WEIGHT_MAX"] >= WEIGHT_ONE
 
 
 def test_the_weights_are_the_gaussian_of_the_slices_distance():

@@ -327,7 +327,8 @@ def test_the_fused_decoders_network_session_answers_like_the_runtimes(fused, dri
     from gatedepth.model_runtime import REALTIME_MODEL, ModelDecoder
 
     z = drives[0]["z"]
-    alone = ModelDecoder(REALTIME_MODEL, threads=1)  # busy-waiting threads, the runtime's default
+    # busy-waiting threads, the runtime's default; without the refinement, as the fused decoder runs it
+    alone = ModelDecoder(REALTIME_MODEL, threads=1, refine=None)
     np.testing.assert_array_equal(fused.model.decode(z[:3], z[3], default_gates())[0],
                                   alone.decode(z[:3], z[3], default_gates())[0])
 

@@ -21,8 +21,10 @@ torch = pytest.importorskip("torch")
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "models"))
 
+from gatedepth.depth_refine import RefineParams  # noqa: E402
 from gatedepth_train import layers  # noqa: E402
 from gatedepth_train.datasets.synthetic import write_synthetic_dataset  # noqa: E402
+from gatedepth_train.depth_refine import key_of  # noqa: E402
 from gatedepth_train.networks import build_generator  # noqa: E402
 from gatedepth_train.options import parse  # noqa: E402
 from gatedepth_train.trainer import Trainer  # noqa: E402
@@ -325,6 +327,10 @@ def test_ship_writes_a_model_the_runtime_loads_with_a_card_that_states_its_metri
     sim_rows = card["metrics_sim_test"]["test_day"] if "test_day" in card["metrics_sim_test"] else next(
         iter(card["metrics_sim_test"].values()))
     assert "realtime_stage2_int8+range_prior" in sim_rows
+    # the depth refinement is chosen again for the model that now ships
+    refine = json.loads((tmp_path / "out" / "depth_refine.json").read_text())
+    assert refine["model_sha256"] == card["sha256"] and refine["params"]["radius"] == 8
+    assert set(refine["validation"]) >= {"none", key_of(RefineParams(**refine["params"]))}
     assert 0 < drive["lsq"]["completeness"] < 100 and drive["realtime_stage2_int8"]["completeness"] == 100
     md = model.with_suffix(".md").read_text()
     assert "## HIL drive" in md and card["sha256"] in md
