@@ -43,16 +43,15 @@ static inline size_t clamp_index(ptrdiff_t i, size_t n)
 static float weighted_median(uint64_t *key, int n, uint32_t total)
 {
 	uint64_t below[GD_REFINE_MAX_TAPS], above[GD_REFINE_MAX_TAPS];
-	uint64_t *set = key;
 	uint32_t base = 0;
 	uint64_t pivot;
 
 	for (;;) {
-		pivot = set[n / 2];
+		pivot = key[n / 2];
 		int nb = 0, na = 0;
 		uint32_t wb = 0, we = 0;
 		for (int i = 0; i < n; i++) {
-			const uint64_t k = set[i];
+			const uint64_t k = key[i];
 			const uint32_t wt = (uint32_t)k;
 			below[nb] = k;
 			above[na] = k;
@@ -63,14 +62,12 @@ static float weighted_median(uint64_t *key, int n, uint32_t total)
 		}
 		if (2u * (base + wb) >= total) { /* below is not empty: base alone is under half */
 			memcpy(key, below, (size_t)nb * sizeof *key);
-			set = key;
 			n = nb;
 		} else if (2u * (base + wb + we) >= total) {
 			break;
 		} else {
 			base += wb + we;
 			memcpy(key, above, (size_t)na * sizeof *key);
-			set = key;
 			n = na;
 		}
 	}
@@ -151,6 +148,7 @@ static float refine_pixel(const struct share *j, const size_t *rows, int side, s
 	uint32_t total = 0;
 	int n = 0;
 
+	key[0] = 0; /* side >= 1: the loops below fill it; static analysis cannot see that */
 	const int inside = x >= (size_t)p->radius && x + (size_t)p->radius < j->w;
 	for (int ky = 0; ky < side; ky++) {
 		for (int kx = 0; kx < side; kx++) {
@@ -216,7 +214,7 @@ int gd_refine_depth(const float *depth, const uint16_t *slices, size_t h, size_t
 	/* shares 1.. on their own threads, share 0 here; a share whose thread cannot start runs here
 	 * too, so the depth never depends on the threads */
 	const int n = (int)(p->threads < 1 ? 1 : ((size_t)p->threads > h ? h : (size_t)p->threads));
-	struct share shares[GD_REFINE_MAX_THREADS];
+	struct share shares[GD_REFINE_MAX_THREADS] = {{0}};
 	pthread_t tid[GD_REFINE_MAX_THREADS];
 	int started[GD_REFINE_MAX_THREADS] = {0};
 

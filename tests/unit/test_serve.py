@@ -420,3 +420,18 @@ def test_lanes_and_threads_share_out_the_cpus():
         lanes_and_threads(-1, 0)
     with pytest.raises(ValueError, match="lanes must be >= 1"):
         DepthService(None, None, lanes=0)  # type: ignore[arg-type]
+
+
+def test_the_depth_refinement_is_on_unless_turned_off(capsys):
+    import argparse
+
+    from gatedepth.commands import serve
+
+    parser = argparse.ArgumentParser()
+    serve.register(parser)
+    on = serve._chooser(parser.parse_args(["--lanes", "1"]), 1)
+    assert on.model is not None and on.model.refiner is not None
+    assert "serve: depth refinement: guided median" in capsys.readouterr().err
+    off = serve._chooser(parser.parse_args(["--refine", "off"]), 1)
+    assert off.model is not None and off.model.refiner is None
+    assert "depth refinement: not used" in capsys.readouterr().err

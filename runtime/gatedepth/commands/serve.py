@@ -57,6 +57,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--graph", choices=("fast", "shipped"), default="fast",
                         help="fast: the model graph's faster equivalent once checked against it (the same "
                              "depth bit for bit); shipped: the graph as shipped only (default fast)")
+    parser.add_argument("--refine", choices=("on", "off"), default="on",
+                        help="on: move the network's depth edges onto the slices' edges "
+                             "(gatedepth.depth_refine, the shipped parameters); off: the network's depth "
+                             "with its range prior only, faster (default on)")
     parser.add_argument("--can-interface", default="none",
                         help="python-can interface for DepthStatus (socketcan, slcan, virtual, ...; "
                              "none = no CAN)")
@@ -130,6 +134,7 @@ def _chooser(args: argparse.Namespace, threads: int) -> DecoderChooser:
     # the faster equivalent graph is built and checked once the first depth frame is out (_serve)
     chooser = DecoderChooser.for_model_file(
         model, threads, fast_graph="deferred" if args.graph == "fast" else "off",
+        **({} if args.refine == "on" else {"refine": None}),
         on_fast_graph=lambda note: print(f"serve: decoder graph: {note}", file=sys.stderr, flush=True))
     if chooser.model is None and args.require_model:
         raise CommandError(f"cannot load the INT8 model ({chooser.why_no_model})")

@@ -1,10 +1,13 @@
 """`gatedepth serve` end to end on this host, 1280x720: gatedd in host mode at its 120 Hz sensor rate
 (30 frame sets/s) with the rig's fake camera (fake_camera, constant images: the INT8
 network's cost does not depend on the pixels), `gatedepth serve` with the real-time INT8 model as its
-own process, run three times side by side: the graph as shipped on one lane with 2 onnxruntime
+own process, run four times side by side: the graph as shipped on one lane with 2 onnxruntime
 threads (one decode at a time over both cores), the faster equivalent graph on the same lane
-(`serve --graph`), then the service's default (the faster graph, a lane per core, one thread each,
-published in order).
+(`serve --graph`), the service's default (the faster graph, a lane per core, one thread each,
+published in order), and the default without the depth refinement (`serve --refine off`). The
+refinement's cost does depend on the pixels (it works only at depth edges, which constant images
+lack), so here it shows only its fixed part; `gatedepth bench --only model` measures it on
+simulated frames.
 Figures for each: depth frames decoded per second beside the 30 frame sets/s gatedd publishes,
 exposure -> depth-in-ring latency p50/p99 (start of the set's last exposure to the depth frame's
 publication, one CLOCK_MONOTONIC), the service's CPU (% of one core) and memory (RSS); beside them
@@ -46,13 +49,15 @@ def _status_kb(pid: int, key: str) -> int:
     return 0
 
 
-def decode_only_ms(model: Path, n: int = 10, threads: int = 2, graph: str = "fast") -> float:
+def decode_only_ms(model: Path, n: int = 10, threads: int = 2, graph: str = "fast",
+                   refine: str = "on") -> float:
     """Median wall time of ModelDecoder.decode on one fake-camera frame set."""
     import numpy as np
     from gatedepth.gates import default_gates
     from gatedepth.model_runtime import ModelDecoder
 
-    dec = ModelDecoder(model, threads=threads, fast_graph="now" if graph == "fast" else "off")
+    dec = ModelDecoder(model, threads=threads, fast_graph="now" if graph == "fast" else "off",
+                       **({} if refine == "on" else {"refine": None}))
     images = np.stack([np.full((720, 1280), 300 + k, np.uint16) for k in range(4)])
     gates = default_gates()
     dec.decode(images[:3], images[3], gates)
@@ -74,11 +79,13 @@ def run(out_dir: Path, seconds: float = SECONDS) -> dict:
         why = f"{GATEDD} not built (make firmware)" if not GATEDD.exists() else "no shipped INT8 model"
         print(f"depth service bench skipped: {why}")
         return {"skipped": why}
-    configs = {"shipped_graph_one_lane": (1, 2, "shipped"), "one_lane_2_threads": (1, 2, "fast"),
-               "default": (*lanes_and_threads(0, 0), "fast")}
-    results = {k: serve_once(model, out_dir / k, lanes, threads, seconds, graph)
-               for k, (lanes, threads, graph) in configs.items()}
+    configs = {"shipped_graph_one_lane": (1, 2, "shipped", "on"), "one_lane_2_threads": (1, 2, "fast", "on"),
+               "default": (*lanes_and_threads(0, 0), "fast", "on"),
+               "default_unrefined": (*lanes_and_threads(0, 0), "fast", "off")}
+    results = {k: serve_once(model, out_dir / k, lanes, threads, seconds, graph, refine)
+               for k, (lanes, threads, graph, refine) in configs.items()}
     old, one, dflt = results["shipped_graph_one_lane"], results["one_lane_2_threads"], results["default"]
+    bare = results["default_unrefined"]
 
     def ratio(a: dict, b: dict) -> float:
         return a["depth_frames_per_s"] / b["depth_frames_per_s"] if b["depth_frames_per_s"] else 0.0
@@ -95,23 +102,25 @@ def run(out_dir: Path, seconds: float = SECONDS) -> dict:
             ("service RSS mean / peak MB", lambda r: f"{r['rss_mb_mean'] or 0:.0f} / {r['rss_mb_peak']:.0f}"),
             ("load average start -> end",
              lambda r: "{:.1f} -> {:.1f}".format(*r["loadavg_1min_start_end"]))]
-    print(f"  {'':<40} {'as shipped':>14} {'1 lane':>14} {'default':>14}")
+    print(f"  {'':<40} {'as shipped':>14} {'1 lane':>14} {'default':>14} {'no refinement':>14}")
     for label, cell in rows:
-        print(f"  {label:<40} {cell(old):>14} {cell(one):>14} {cell(dflt):>14}")
+        print(f"  {label:<40} {cell(old):>14} {cell(one):>14} {cell(dflt):>14} {cell(bare):>14}")
     print(f"  {'depth frames/s: default / 1 lane / as shipped':<46} "
-          f"{ratio(dflt, one):.2f}x / {ratio(one, old):.2f}x (default / as shipped {ratio(dflt, old):.2f}x)")
+          f"{ratio(dflt, one):.2f}x / {ratio(one, old):.2f}x (default / as shipped {ratio(dflt, old):.2f}x); "
+          f"the depth refinement: default / without {ratio(dflt, bare):.2f}x")
     return {**results, "default_over_one_lane": ratio(dflt, one), "one_lane_over_shipped": ratio(one, old),
-            "default_over_shipped": ratio(dflt, old)}
+            "default_over_shipped": ratio(dflt, old), "default_over_unrefined": ratio(dflt, bare)}
 
 
-def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: float, graph: str) -> dict:
+def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: float, graph: str,
+               refine: str = "on") -> dict:
     from gatedepth.ring import RingError, RingReader
 
     from gatedepth_rig.fake_camera import FakeCamera
 
     out_dir.mkdir(parents=True, exist_ok=True)
     load_decode = os.getloadavg()[0]
-    decode_ms = decode_only_ms(model, threads=threads, graph=graph)
+    decode_ms = decode_only_ms(model, threads=threads, graph=graph, refine=refine)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         cam = FakeCamera(tmp, name="gd-bench-serve")
@@ -123,7 +132,8 @@ def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: fl
         try:
             cmd = [sys.executable, "-m", "gatedepth", "serve", "--ring", str(ring), "--depth-ring",
                    str(tmp / "dring"), "--model", str(model), "--lanes", str(lanes), "--threads",
-                   str(threads), "--graph", graph, "--duration", str(WARMUP_S + seconds), "--log-every", "0",
+                   str(threads), "--graph", graph, "--refine", refine, "--duration",
+                   str(WARMUP_S + seconds), "--log-every", "0",
                    "--stats-json", str(stats)]
             serve = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
             time.sleep(WARMUP_S)  # model load, first frame sets
@@ -163,7 +173,8 @@ def serve_once(model: Path, out_dir: Path, lanes: int, threads: int, seconds: fl
     lat = np.asarray([x for x, t in zip(s["latency_ms"], s["published_mono_ns"], strict=True)
                       if t0_ns <= t <= t1_ns])  # the measured interval only, not the warm-up
     result = {
-        "resolution": "1280x720", "graph": graph, "lanes": lanes, "threads": threads, "model": model.name,
+        "resolution": "1280x720", "graph": graph, "refine": refine,
+        "lanes": lanes, "threads": threads, "model": model.name,
         "seconds": wall,
         "frame_sets_published_per_s": (n1 - n0) / wall,
         "depth_frames_per_s": len(lat) / wall if wall > 0 else 0.0,
