@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 import cv2
@@ -102,9 +103,10 @@ def real_frames(dec: ModelDecoder, refiner: DepthRefiner, root: Path = REAL_ROOT
             for name, d in (("without", before), ("with", after)):
                 m = compute_metrics(d, gt, mask, REAL_CLIP)
                 bands = banded_metrics(d, gt, mask, REAL_CLIP, REAL_BANDS_M, slices)
-                out.setdefault(fid, {})[name] = {**rounded(m),
+                out.setdefault(fid, {})[name] = {**rounded(m),  # bands without lidar points left out
                                                  "bands_delta1": {b: round(float(v["delta1"]), 2)
-                                                                  for b, v in bands.items()}}
+                                                                  for b, v in bands.items()
+                                                                  if math.isfinite(v["delta1"])}}
             if docs is not None:
                 lidar = np.where(mask, gt, 0.0)
                 write_png(docs / f"depth_refine_{fid}.png", picture(slices, before, after, lidar))
@@ -180,7 +182,7 @@ def build(data: Path, model: Path, out: Path, max_frames: int = 0, docs: Path | 
         "hil_drive": drive(dec, refiner, frames=min(max_frames, 6) if max_frames else 6),
         "real_frames_validation_only": real_frames(dec, refiner, docs=docs),
     }
-    out.write_text(json.dumps(card, indent=1) + "\n")
+    out.write_text(json.dumps(card, indent=1, allow_nan=False) + "\n")
     return card
 
 

@@ -162,6 +162,10 @@ def test_the_card_is_refused_when_corrupt_and_a_missing_one_means_no_refinement(
 
 def test_the_shipped_card_is_the_validation_splits_choice_for_the_default_model():
     params, card = load_params(DEPTH_REFINE)
+    def no_constants(name: str) -> None:
+        raise AssertionError(f"{DEPTH_REFINE.name}: {name} is not JSON")
+
+    json.loads(DEPTH_REFINE.read_text(), parse_constant=no_constants)  # strict JSON: other tools read it
     dec = ModelDecoder()
     assert dec.refiner is not None and dec.refiner.params == params
     assert card["model"] == REALTIME_MODEL.name and card["calibration_id"] == dec.card.calibration_id
