@@ -47,8 +47,8 @@ def run(out_dir: Path, frame_sets: list[np.ndarray]) -> dict:
     if not REALTIME_MODEL.exists():
         return {"skipped": f"{REALTIME_MODEL} missing (make model)"}
     gates = default_gates()
-    net = ModelDecoder(REALTIME_MODEL, threads=THREADS)  # as the runtime runs it alone
-    fused = FusedDecoder(REALTIME_MODEL, threads=THREADS)  # its own session, threads not spinning
+    net = ModelDecoder(REALTIME_MODEL, threads=THREADS)  # as the runtime runs it alone, refinement included
+    fused = FusedDecoder(REALTIME_MODEL, threads=THREADS)  # its own session: no refinement, no spinning
     lsq = LsqDecoder()
     lsq.solver(gates)  # build the tables outside the timing
     priors = {id(z): fused.network_depth(z[:3], z[3], gates) for z in frame_sets}
@@ -78,7 +78,7 @@ def summary_text(r: dict) -> str:
              f"({100 * r['lit_share']:.0f} % of pixels lit; load average {r['load_average_1min_before']:.2f} "
              f"on {r['cpus_online']} CPUs before)"]
     for key, what in (("network", "real-time INT8 network"),
-                      ("network_no_spin", "  same, threads not spinning"), ("lsq", "least squares"),
+                      ("network_no_spin", "  its network: no refinement"), ("lsq", "least squares"),
                       ("fused", "fused (network + MAP)"), ("fusion_only", "  of which the MAP fusion")):
         m = r[key]
         lines.append(f"  {what:28s} {m['ms']:6.1f} ms  {m['fps']:5.1f} frames/s  ({m['cpu_ms']:.0f} ms CPU)")
