@@ -146,19 +146,11 @@ def find_library() -> Path | None:
 
 @lru_cache(maxsize=4)
 def _load_library(path: Path) -> ctypes.CDLL:
-    try:
-        lib = ctypes.CDLL(str(path), use_errno=True)
-        lib.gd_refine_params_size.argtypes, lib.gd_refine_params_size.restype = [], ctypes.c_size_t
-        vp = ctypes.c_void_p
-        lib.gd_refine_depth.argtypes = [vp, vp, ctypes.c_size_t, ctypes.c_size_t, vp, vp, vp]
-        lib.gd_refine_depth.restype = ctypes.c_int
-    except (OSError, AttributeError) as exc:
-        raise DepthRefineError(f"{path}: not a usable {LIB_NAME} ({exc})") from exc
-    size = lib.gd_refine_params_size()
-    if size != ctypes.sizeof(_Params):
-        raise DepthRefineError(f"{path}: struct gd_refine_params is {size} bytes, the runtime's mirror "
-                               f"{ctypes.sizeof(_Params)}: library and runtime are from different versions")
-    return lib
+    vp = ctypes.c_void_p
+    return native.load_checked(
+        path, LIB_NAME,
+        {"gd_refine_depth": ([vp, vp, ctypes.c_size_t, ctypes.c_size_t, vp, vp, vp], ctypes.c_int)},
+        "gd_refine_params_size", "struct gd_refine_params", _Params, DepthRefineError)
 
 
 def load_params(path: Path = DEPTH_REFINE) -> tuple[RefineParams, dict]:

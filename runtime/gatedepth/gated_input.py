@@ -123,21 +123,11 @@ def find_library() -> Path | None:
 
 @lru_cache(maxsize=4)
 def _load_library(path: Path) -> ctypes.CDLL:
-    try:
-        lib = ctypes.CDLL(str(path), use_errno=True)
-        lib.gd_gated_input_tables_size.argtypes, lib.gd_gated_input_tables_size.restype = [], ctypes.c_size_t
-        vp = ctypes.c_void_p
-        lib.gd_gated_input.argtypes = [vp, vp, ctypes.c_size_t, vp, vp, vp, vp]
-        lib.gd_gated_input.restype = ctypes.c_int
-        lib.gd_gated_input_lookup_table.argtypes = [vp, vp]
-        lib.gd_gated_input_lookup_table.restype = ctypes.c_int
-    except (OSError, AttributeError) as exc:
-        raise GatedInputError(f"{path}: not a usable {LIB_NAME} ({exc})") from exc
-    size = lib.gd_gated_input_tables_size()
-    if size != ctypes.sizeof(_Tables):
-        raise GatedInputError(f"{path}: struct gd_input_tables is {size} bytes, the runtime's mirror "
-                              f"{ctypes.sizeof(_Tables)}: library and runtime are from different versions")
-    return lib
+    vp = ctypes.c_void_p
+    return native.load_checked(
+        path, LIB_NAME, {"gd_gated_input": ([vp, vp, ctypes.c_size_t, vp, vp, vp, vp], ctypes.c_int),
+                         "gd_gated_input_lookup_table": ([vp, vp], ctypes.c_int)},
+        "gd_gated_input_tables_size", "struct gd_input_tables", _Tables, GatedInputError)
 
 
 class NativeInput:
