@@ -33,14 +33,66 @@ static inline size_t clamp_index(ptrdiff_t i, size_t n)
 }
 
 /*
- * The weighted median of the taps key[0..n): each key is a depth's bits (positive floats order as
- * their bits do) above its weight, total their weights. Returns the depth of the smallest key whose
- * keys at or below it weigh at least half of the total: the smallest depth with that property, as
- * ties in depth are next to each other in key order. Quickselect with three-way partitions that
- * do not branch on the data (the taps' order is random to a branch predictor); base is the weight
- * of the keys already known to lie below every key left, and stays below half of the total.
+ * The weighted median of the taps: the smallest depth whose taps at or below it weigh at least half
+ * of the total. Depths are compared as their bits (positive floats order as their bits do).
+ *
+ * Up to COUNT_TAPS taps (the shipped windows have 25), the weight at or below every tap is counted
+ * at once: n x n compares, four taps per vector, with no branch on the data (the taps' order is
+ * random to a branch predictor). That is twice as fast as a select on those windows. More taps:
+ * quickselect with three-way partitions that do not branch on the data either.
  */
-static float weighted_median(uint64_t *key, int n, uint32_t total)
+#define COUNT_TAPS 32
+
+static float depth_of(uint32_t bits)
+{
+	float d;
+	memcpy(&d, &bits, sizeof d);
+	return d;
+}
+
+/* Four taps per vector: GCC's and clang's vector extension, SSE2 on x86-64 and NEON on aarch64. */
+typedef int32_t taps4_i __attribute__((vector_size(16)));
+typedef uint32_t taps4_u __attribute__((vector_size(16)));
+#define COUNT_VECS (COUNT_TAPS / 4)
+
+/* bits[0..n) and wt[0..n), n <= COUNT_TAPS, padded with (INT32_MAX, 0) to COUNT_TAPS entries: a
+ * fixed count of vectors, which the compiler keeps in registers. */
+static float median_by_counting(const int32_t *bits, const uint32_t *wt, int n)
+{
+	taps4_i b[COUNT_VECS];
+	taps4_u cum[COUNT_VECS], sum = {0, 0, 0, 0};
+	int32_t got[COUNT_TAPS];
+
+	memcpy(b, bits, sizeof b);
+	for (int v = 0; v < COUNT_VECS; v++) {
+		taps4_u w;
+		memcpy(&w, wt + 4 * v, sizeof w);
+		sum += w;
+		cum[v] = (taps4_u){0, 0, 0, 0};
+	}
+	const uint32_t total = sum[0] + sum[1] + sum[2] + sum[3];
+	for (int j = 0; j < n; j++) {
+		const taps4_i bj = {bits[j], bits[j], bits[j], bits[j]};
+		const taps4_u wj = {wt[j], wt[j], wt[j], wt[j]};
+		for (int v = 0; v < COUNT_VECS; v++)
+			cum[v] += (taps4_u)(b[v] >= bj) & wj; /* a comparison is a mask: all ones or 0 */
+	}
+	const taps4_u half = {total, total, total, total};
+	const taps4_i far = {INT32_MAX, INT32_MAX, INT32_MAX, INT32_MAX};
+	for (int v = 0; v < COUNT_VECS; v++) {
+		const taps4_i reach = (taps4_i)(cum[v] + cum[v] >= half);
+		const taps4_i pick = (b[v] & reach) | (far & ~reach);
+		memcpy(got + 4 * v, &pick, sizeof pick);
+	}
+	int32_t best = INT32_MAX; /* a padding entry; the deepest tap reaches the total, so one wins */
+	for (int i = 0; i < COUNT_TAPS; i++)
+		best = got[i] < best ? got[i] : best;
+	return depth_of((uint32_t)best);
+}
+
+/* key[i] = depth bits << 32 | weight; base is the weight of the keys already known to lie below
+ * every key left, and stays below half of the total. */
+static float median_by_select(uint64_t *key, int n, uint32_t total)
 {
 	uint64_t below[GD_REFINE_MAX_TAPS], above[GD_REFINE_MAX_TAPS];
 	uint32_t base = 0;
@@ -71,10 +123,25 @@ static float weighted_median(uint64_t *key, int n, uint32_t total)
 			n = na;
 		}
 	}
-	const uint32_t bits = (uint32_t)(pivot >> 32);
-	float d;
-	memcpy(&d, &bits, sizeof d);
-	return d;
+	return depth_of((uint32_t)(pivot >> 32));
+}
+
+static float weighted_median(int32_t *bits, uint32_t *wt, int n)
+{
+	if (n <= COUNT_TAPS) {
+		for (int i = n; i < COUNT_TAPS; i++) {
+			bits[i] = INT32_MAX;
+			wt[i] = 0;
+		}
+		return median_by_counting(bits, wt, n);
+	}
+	uint64_t key[GD_REFINE_MAX_TAPS];
+	uint32_t total = 0;
+	for (int i = 0; i < n; i++) {
+		key[i] = (uint64_t)(uint32_t)bits[i] << 32 | wt[i];
+		total += wt[i];
+	}
+	return median_by_select(key, n, total);
 }
 
 /* One thread's share of the image: rows y0, y0 + stride, ... (interleaved: depth edges gather in
@@ -144,26 +211,28 @@ static float refine_pixel(const struct share *j, const size_t *rows, int side, s
 	const size_t plane = j->h * j->w, at = y * j->w + x;
 	const uint16_t *s0 = j->slices, *s1 = s0 + plane, *s2 = s1 + plane;
 	const int64_t g0 = s0[at], g1 = s1[at], g2 = s2[at];
-	uint64_t key[GD_REFINE_MAX_TAPS];
-	uint32_t total = 0;
+	const uint32_t *weights = j->weights;
+	const uint64_t n_weights = (uint64_t)p->n_weights;
+	const int shift = p->shift;
+	int32_t bits[GD_REFINE_MAX_TAPS + COUNT_TAPS];
+	uint32_t wts[GD_REFINE_MAX_TAPS + COUNT_TAPS];
 	int n = 0;
 
-	key[0] = 0; /* side >= 1: the loops below fill it; static analysis cannot see that */
+	bits[0] = 0; /* side >= 1: the loops below fill it; static analysis cannot see that */
+	wts[0] = 0;
 	const int inside = x >= (size_t)p->radius && x + (size_t)p->radius < j->w;
 	for (int ky = 0; ky < side; ky++) {
+		const size_t left = rows[ky] + x - (size_t)p->radius; /* used inside only: no wrap */
 		for (int kx = 0; kx < side; kx++) {
-			const size_t q = rows[ky] + (inside ? x - (size_t)p->radius + (size_t)(kx * p->step)
-							    : tap_col(j, x, kx));
+			const size_t q = inside ? left + (size_t)(kx * p->step) : rows[ky] + tap_col(j, x, kx);
 			const int64_t e0 = s0[q] - g0, e1 = s1[q] - g1, e2 = s2[q] - g2;
-			const uint64_t i = (uint64_t)(e0 * e0 + e1 * e1 + e2 * e2) >> p->shift;
-			const uint32_t wt = i < (uint64_t)p->n_weights ? j->weights[i] : 0u;
-			uint32_t bits;
-			memcpy(&bits, j->depth + q, sizeof bits);
-			key[n++] = (uint64_t)bits << 32 | wt;
-			total += wt;
+			const uint64_t i = (uint64_t)(e0 * e0 + e1 * e1 + e2 * e2) >> shift;
+			wts[n] = i < n_weights ? weights[i] : 0u;
+			memcpy(&bits[n], j->depth + q, sizeof bits[n]);
+			n++;
 		}
 	}
-	return weighted_median(key, n, total);
+	return weighted_median(bits, wts, n);
 }
 
 /* The pixel runs of a row: the left border, the interior in chunks, the right border. */

@@ -4,13 +4,15 @@ validation split and write its card.
     PYTHONPATH=runtime:models python -m gatedepth_train.depth_refine --data DATASET \\
         --model models/quantized/gated2depth_realtime_int8.onnx --out models/quantized/depth_refine.json
 
-The window is fixed by cost: 5 x 5 neighbours spread over 17 x 17 pixels (radius 8, step 4). Each
-candidate Gaussian width and flat ratio is scored on the validation split with the network as the
-runtime decodes it (range prior included), every frame with its ambient exposure (gatedd's layout)
-and without (the dataset layout). The candidate with the best mean delta1 ships; where several are
-within 0.1 point of it, the one with the largest flat ratio (the fewest pixels to refine: the
-cheapest). The card also carries the test split, the HIL drive and the real frames with lidar,
-before and after: reported, never chosen by. Needs no torch.
+Every pass has 5 x 5 neighbours (the cost), spread over 17 x 17 pixels (radius 8, step 4) or, in a
+coarse pass before it, over 33 x 33 (radius 16, step 8). The candidates are that one pass alone, or
+the coarse pass then the fine one, at each Gaussian width and flat ratio. Each is scored on the
+validation split with the network as the runtime decodes it (range prior included), every frame
+with its ambient exposure (gatedd's layout) and without (the dataset layout). The candidate with
+the best mean delta1 ships; where several are within 0.1 point of it, the cheapest: the fewest
+passes, then the largest flat ratio (the fewest pixels to refine), then the best of those. The
+card also carries the test split, the HIL drive and the real frames with lidar, before and after:
+reported, never chosen by. Needs no torch.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import cv2
 import numpy as np
 from gatedepth import REPO_ROOT
 from gatedepth.dataset import Dataset
-from gatedepth.depth_refine import DEPTH_REFINE, DepthRefiner, RefineParams
+from gatedepth.depth_refine import DEPTH_REFINE, DepthRefiner, Passes, RefineParams, describe
 from gatedepth.gates import default_gates
 from gatedepth.metrics import (
     REAL_BANDS_M,
@@ -40,7 +42,8 @@ from gatedepth.model_runtime import REALTIME_MODEL, ModelDecoder
 from gatedepth.visualize import colorize_depth, error_map, gray10, write_png
 from tqdm import tqdm
 
-RADIUS, STEP = 8, 4
+FINE = (8, 4)  # radius, step: 5 x 5 taps over 17 x 17 pixels
+COARSE = (16, 8)  # the same taps over 33 x 33
 SIGMAS_DN = (10.0, 20.0, 40.0)
 FLAT_RATIOS = (1.25, 1.5)
 TIE_D1 = 0.1
@@ -49,12 +52,19 @@ HIL_DRIVE = REPO_ROOT / "tests" / "data" / "hil_drive.json"  # the scenes the HI
 METRICS = ("rmse", "mae", "delta1")
 
 
-def candidates() -> list[RefineParams]:
-    return [RefineParams(RADIUS, STEP, s, f) for s in SIGMAS_DN for f in FLAT_RATIOS]
+def candidates() -> list[Passes]:
+    """In order of cost: one pass, then the coarse pass before it."""
+    return [tuple(RefineParams(*w, s, f) for w in windows)
+            for windows in ((FINE,), (COARSE, FINE)) for s in SIGMAS_DN for f in FLAT_RATIOS]
 
 
-def key_of(p: RefineParams) -> str:
-    return f"sigma {p.sigma_dn:g} DN, flat {p.flat_ratio:g}"
+def key_of(passes: Passes) -> str:
+    return f"{describe(passes)}, flat " + "/".join(f"{f:g}" for f in sorted({p.flat_ratio for p in passes}))
+
+
+def cost(passes: Passes) -> tuple[int, float]:
+    """Fewer passes are cheaper, then a larger flat ratio (fewer pixels to refine)."""
+    return len(passes), -min(p.flat_ratio for p in passes)
 
 
 def runtime_frames(data: Path, splits: tuple[str, ...], dec: ModelDecoder, max_frames: int = 0
@@ -148,10 +158,10 @@ def picture(slices: np.ndarray, before: np.ndarray, after: np.ndarray, lidar: np
     return np.vstack([np.hstack(out[:3]), np.hstack(out[3:])])
 
 
-def choose(table: dict[str, dict], params: dict[str, RefineParams]) -> str:
+def choose(table: dict[str, dict], params: dict[str, Passes]) -> str:
     best = max(table[k]["delta1"] for k in params)
     tied = [k for k in params if table[k]["delta1"] >= best - TIE_D1]
-    return max(tied, key=lambda k: params[k].flat_ratio)
+    return min(tied, key=lambda k: (cost(params[k]), -table[k]["delta1"]))  # equally cheap: the best
 
 
 def build(data: Path, model: Path, out: Path, max_frames: int = 0, docs: Path | None = None) -> dict:
@@ -166,7 +176,7 @@ def build(data: Path, model: Path, out: Path, max_frames: int = 0, docs: Path | 
         frames = runtime_frames(data, (split,), dec, max_frames)
         test[split] = {k: rounded(v) for k, v in scores(frames, {"without": None, "with": refiner}).items()}
     card = {
-        "params": params[chosen].as_dict(),
+        "passes": [p.as_dict() for p in params[chosen]],
         "model": model.name,
         "model_sha256": dec.card.sha256,
         "calibration_id": dec.card.calibration_id,
@@ -175,9 +185,10 @@ def build(data: Path, model: Path, out: Path, max_frames: int = 0, docs: Path | 
         "data": f"simulated dataset {data.name}: validation split (val_day, val_night), every frame with "
                 "and without its ambient exposure",
         "chosen_by": (f"mean delta1 of {model.name} as the runtime decodes it (range prior included) on "
-                      f"the validation split, window fixed at radius {RADIUS} / step {STEP}; within "
-                      f"{TIE_D1} point of the best, the largest flat ratio"),
+                      f"the validation split; within {TIE_D1} point of the best, the fewest passes, then "
+                      "the largest flat ratio, then the best of those"),
         "validation": {k: rounded(v) for k, v in table.items()},
+        "candidates": {k: [p.as_dict() for p in v] for k, v in params.items()},
         "test": test,
         "hil_drive": drive(dec, refiner, frames=min(max_frames, 6) if max_frames else 6),
         "real_frames_validation_only": real_frames(dec, refiner, docs=docs),
@@ -196,9 +207,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-frames", type=int, default=0, help="frames per split at most (0 = all; tests)")
     args = ap.parse_args(argv)
     card = build(args.data, args.model, args.out, args.max_frames, args.docs)
-    print(f"depth refine: {card['params']} -> {args.out}")
+    print(f"depth refine: {card['passes']} -> {args.out}")
     for key, m in card["validation"].items():
-        print(f"  {key:24s} RMSE {m['rmse']:6.2f} m  MAE {m['mae']:6.2f} m  delta1 {m['delta1']:6.2f} %")
+        print(f"  {key:44s} RMSE {m['rmse']:6.2f} m  MAE {m['mae']:6.2f} m  delta1 {m['delta1']:6.2f} %")
     for split, rows in card["test"].items():
         print(f"  {split}: " + ", ".join(f"{k} delta1 {v['delta1']:.2f} % RMSE {v['rmse']:.2f} m"
                                          for k, v in rows.items()))

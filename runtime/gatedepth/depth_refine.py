@@ -9,11 +9,13 @@ that look like the pixel decide, and the answer is always one of their depths: n
 made up across the edge. Where the neighbours' depths are all within ``flat_ratio`` of each other
 (a smooth surface) the depth is kept as it is; that is most pixels, and the cost is the rest's.
 
-The parameters are chosen on the simulated validation split by ``gatedepth_train.depth_refine``
-and ship as a card (``models/quantized/depth_refine.json``: the parameters, the validation table
-they were chosen by, the test and real-frame rows). ``libgdrefine.so`` (``firmware/src/depth_refine.c``)
-computes it; :func:`refine_numpy` is the same computation in NumPy (integer weights from one
-table, so both give the same depth bit for bit), used where the library is missing.
+A refinement is one or more such passes, applied in turn: a coarse window first moves wide blurred
+outlines, a fine one then settles them. The passes are chosen on the simulated validation split by
+``gatedepth_train.depth_refine`` and ship as a card (``models/quantized/depth_refine.json``: the
+passes, the validation table they were chosen by, the test and real-frame rows).
+``libgdrefine.so`` (``firmware/src/depth_refine.c``) computes a pass; :func:`refine_numpy` is the
+same computation in NumPy (integer weights from one table, so both give the same depth bit for
+bit), used where the library is missing.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import errno
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -80,6 +83,24 @@ class RefineParams:
     def as_dict(self) -> dict:
         return {"radius": self.radius, "step": self.step, "sigma_dn": self.sigma_dn,
                 "flat_ratio": self.flat_ratio}
+
+
+Passes = tuple[RefineParams, ...]
+
+
+def passes_of(params: RefineParams | Sequence[RefineParams]) -> Passes:
+    """One pass or several, as a non-empty tuple."""
+    out = (params,) if isinstance(params, RefineParams) else tuple(params)
+    if not out or not all(isinstance(p, RefineParams) for p in out):
+        raise DepthRefineError(f"depth refine: passes must be one or more RefineParams, got {params!r}")
+    return out
+
+
+def describe(passes: Passes) -> str:
+    """``16/8 then 8/4 px, sigma 20 DN``: each pass's radius / step, and the Gaussian widths."""
+    sigmas = sorted({p.sigma_dn for p in passes})
+    return (" then ".join(f"{p.radius}/{p.step}" for p in passes) + " px, sigma "
+            + "/".join(f"{s:g}" for s in sigmas) + " DN")
 
 
 def _check(depth: np.ndarray, slices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,8 +174,8 @@ def _load_library(path: Path) -> ctypes.CDLL:
         "gd_refine_params_size", "struct gd_refine_params", _Params, DepthRefineError)
 
 
-def load_params(path: Path = DEPTH_REFINE) -> tuple[RefineParams, dict]:
-    """The parameters and the whole card; DepthRefineError naming the file if it is missing or bad."""
+def load_params(path: Path = DEPTH_REFINE) -> tuple[Passes, dict]:
+    """The passes (in order) and the whole card; DepthRefineError naming the file if it is missing or bad."""
     path = Path(path)
     try:
         card = json.loads(path.read_text())
@@ -163,38 +184,42 @@ def load_params(path: Path = DEPTH_REFINE) -> tuple[RefineParams, dict]:
     except (OSError, ValueError) as exc:
         raise DepthRefineError(f"{path}: cannot read the depth refinement card ({exc})") from exc
     try:
-        p = card["params"]
-        params = RefineParams(int(p["radius"]), int(p["step"]), float(p["sigma_dn"]), float(p["flat_ratio"]))
+        passes = passes_of([RefineParams(int(p["radius"]), int(p["step"]), float(p["sigma_dn"]),
+                                         float(p["flat_ratio"])) for p in card["passes"]])
     except (KeyError, TypeError, ValueError) as exc:
         raise DepthRefineError(f"{path}: not a valid depth refinement card ({exc!r})") from exc
-    return params, card
+    return passes, card
 
 
 class DepthRefiner:
-    """``refine(depth, slices)``: through ``libgdrefine.so`` where it is found, else :func:`refine_numpy`."""
+    """``refine(depth, slices)``: every pass in turn, through ``libgdrefine.so`` where it is found, else
+    :func:`refine_numpy`."""
 
-    def __init__(self, params: RefineParams, threads: int = 1, lib_path: Path | None = None,
-                 use_library: bool = True) -> None:
+    def __init__(self, passes: RefineParams | Sequence[RefineParams], threads: int = 1,
+                 lib_path: Path | None = None, use_library: bool = True) -> None:
         """``threads``: rows shared out over this many (0 = all cores); the depth does not depend on it."""
-        self.params = params
+        self.passes = passes_of(passes)
         self.threads = max(1, min((os.cpu_count() or 1) if threads == 0 else threads, MAX_THREADS))
-        self.weights, self.shift = params.weight_table()
+        tables = [p.weight_table() for p in self.passes]
         path = (lib_path or find_library()) if use_library else None
         self.lib = _load_library(path) if path is not None else None
-        self.note = (f"guided median {params.radius}/{params.step} px, sigma {params.sigma_dn:g} DN, "
+        self.note = (f"guided median {describe(self.passes)}, "
                      + (f"in {path}" if path is not None else f"in NumPy ({LIB_NAME} not found)"))
-        if self.lib is not None:
-            self._params = _Params(params.radius, params.step, self.shift, len(self.weights),
-                                   params.flat_ratio, self.threads)
+        # per pass: its weight table and the C struct that describes it
+        self._c = [(weights, _Params(p.radius, p.step, shift, len(weights), p.flat_ratio, self.threads))
+                   for p, (weights, shift) in zip(self.passes, tables, strict=True)]
 
     def refine(self, depth: np.ndarray, slices: np.ndarray) -> np.ndarray:
-        if self.lib is None:
-            return refine_numpy(depth, slices, self.params)
         d, s = _check(depth, slices)
+        for p, (weights, c_params) in zip(self.passes, self._c, strict=True):
+            d = refine_numpy(d, s, p) if self.lib is None else self._refine_c(d, s, weights, c_params)
+        return d
+
+    def _refine_c(self, d: np.ndarray, s: np.ndarray, weights: np.ndarray, c_params: _Params) -> np.ndarray:
         out = np.empty_like(d)
+        assert self.lib is not None
         rc = self.lib.gd_refine_depth(d.ctypes.data, s.ctypes.data, d.shape[0], d.shape[1],
-                                      ctypes.addressof(self._params), self.weights.ctypes.data,
-                                      out.ctypes.data)
+                                      ctypes.addressof(c_params), weights.ctypes.data, out.ctypes.data)
         if rc != 0:
             err = ctypes.get_errno()
             why = " (parameters or weights not valid)" if err == errno.EINVAL else ""

@@ -10,8 +10,9 @@ plausible-looking wrong depth. The preprocessing functions here are the ones tra
 from __future__ import annotations
 
 import json
+import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -155,7 +156,7 @@ class ModelDecoder:
     def __init__(self, model_path: Path | None = None, threads: int = 0, spin: bool = True,
                  range_prior: RangePrior | Path | None = RANGE_PRIOR, fast_graph: str = "now",
                  on_fast_graph: Callable[[str], None] | None = None,
-                 refine: RefineParams | Path | None = DEPTH_REFINE) -> None:
+                 refine: RefineParams | Sequence[RefineParams] | Path | None = DEPTH_REFINE) -> None:
         """``threads``: onnxruntime intra-op threads (0 = all cores). ``spin``: let them busy-wait
         between runs (onnxruntime's default); turn it off when other work shares the cores right
         after each run (the fused decoder's per-pixel fit), or the waiting threads steal their time.
@@ -164,8 +165,9 @@ class ModelDecoder:
         A corrupt prior is refused; a missing one, or one built for another calibration, means the
         network alone (``range_prior_note`` says why).
         ``refine``: then moves depth edges onto the slices' edges (:mod:`gatedepth.depth_refine`;
-        default the shipped parameters, None = not), on ``threads`` threads; onnxruntime's then do
-        not spin. A corrupt card is refused, a missing one means no refinement (``refine_note``).
+        a card, one pass or several; default the shipped card, None = not), on ``threads`` threads;
+        onnxruntime's then do not spin. A corrupt card is refused, a missing one means no refinement
+        (``refine_note``).
         ``fast_graph``: build the faster equivalent graph (:meth:`network_depth`) "now", in the
         "background" (it decodes on the graph as shipped until the faster one is checked; importing
         onnx alone takes 0.6 s on the host, far longer on an emulated ECU), "deferred" (in the
@@ -307,11 +309,12 @@ class ModelDecoder:
         return prior, f"{prior.card.get('file', 'range prior')} (quantile {prior.quantile:g})"
 
     @staticmethod
-    def _refiner(refine: RefineParams | Path | None, threads: int) -> tuple[DepthRefiner | None, str]:
+    def _refiner(refine: RefineParams | Sequence[RefineParams] | Path | None, threads: int
+                 ) -> tuple[DepthRefiner | None, str]:
         if refine is None:
             return None, "not used"
         try:
-            if not isinstance(refine, RefineParams):
+            if isinstance(refine, (str, os.PathLike)):
                 if not Path(refine).exists():
                     return None, f"{refine}: missing, the depth is not refined"
                 refine, _ = load_params(Path(refine))

@@ -79,12 +79,17 @@ def test_an_edge_the_network_blurred_is_moved_onto_the_slices_edge(library):
 def test_the_library_computes_the_numpy_reference_bit_for_bit_on_the_real_day_frame(library, real_day):
     slices, depth, _ = real_day
     shipped, _ = load_params()
-    other = RefineParams(4, 2, 8.0, 1.1)
-    for params, threads, rows in ((shipped, 2, slice(None)), (other, 3, slice(200, 420))):
+    other = (RefineParams(4, 2, 8.0, 1.1),)
+    wide = (RefineParams(3, 1, 15.0, 1.1),)  # 49 taps: the C's other median (a select, not a count)
+    for passes, threads, rows in ((shipped, 2, slice(None)), (other, 3, slice(200, 420)),
+                                  (wide, 2, slice(300, 340))):
         s, d = np.ascontiguousarray(slices[:, rows]), np.ascontiguousarray(depth[rows])
-        c = DepthRefiner(params, threads=threads, lib_path=library).refine(d, s)
-        ref = refine_numpy(d, s, params)
+        c = DepthRefiner(passes, threads=threads, lib_path=library).refine(d, s)
+        ref = d
+        for p in passes:  # the passes in turn, each on the one before's depth
+            ref = refine_numpy(ref, s, p)
         assert np.array_equal(c, ref)
+        assert np.array_equal(DepthRefiner(passes, use_library=False).refine(d, s), ref)
         assert 0.01 < (c != d).mean() < 0.9  # it did refine, and it left smooth surfaces alone
     assert "libgdrefine.so" in DepthRefiner(shipped, lib_path=library).note
     assert "NumPy" in DepthRefiner(shipped, use_library=False).note
@@ -151,9 +156,12 @@ def test_the_card_is_refused_when_corrupt_and_a_missing_one_means_no_refinement(
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(DepthRefineError, match="cannot read"):
         load_params(tmp_path / "bad.json")
-    (tmp_path / "nokey.json").write_text(json.dumps({"params": {"radius": 8}}))
+    (tmp_path / "nokey.json").write_text(json.dumps({"passes": [{"radius": 8}]}))
     with pytest.raises(DepthRefineError, match="not a valid"):
         load_params(tmp_path / "nokey.json")
+    (tmp_path / "nopass.json").write_text(json.dumps({"passes": []}))
+    with pytest.raises(DepthRefineError, match="one or more"):
+        load_params(tmp_path / "nopass.json")
     with pytest.raises(ModelIntegrityError, match="not a valid"):
         ModelDecoder(REALTIME_MODEL, refine=tmp_path / "nokey.json")
     missing = ModelDecoder(REALTIME_MODEL, refine=tmp_path / "none.json")
@@ -161,31 +169,36 @@ def test_the_card_is_refused_when_corrupt_and_a_missing_one_means_no_refinement(
 
 
 def test_the_shipped_card_is_the_validation_splits_choice_for_the_default_model():
-    params, card = load_params(DEPTH_REFINE)
+    passes, card = load_params(DEPTH_REFINE)
     def no_constants(name: str) -> None:
         raise AssertionError(f"{DEPTH_REFINE.name}: {name} is not JSON")
 
     json.loads(DEPTH_REFINE.read_text(), parse_constant=no_constants)  # strict JSON: other tools read it
     dec = ModelDecoder()
-    assert dec.refiner is not None and dec.refiner.params == params
+    assert dec.refiner is not None and dec.refiner.passes == passes
     assert card["model"] == REALTIME_MODEL.name and card["calibration_id"] == dec.card.calibration_id
     table = card["validation"]
-    candidates = {k: RefineParams(**{**card["params"], **_parsed(k)}) for k in table if k != "none"}
-    assert key_of(params) in candidates and choose(table, candidates) == key_of(params)
-
-
-def _parsed(key: str) -> dict:
-    sigma, flat = key.split(", ")
-    return {"sigma_dn": float(sigma.split()[1]), "flat_ratio": float(flat.split()[1])}
+    candidates = {k: tuple(RefineParams(**p) for p in v) for k, v in card["candidates"].items()}
+    assert set(table) == {"none", *candidates}
+    assert {len(v) for v in candidates.values()} == {1, 2}  # one pass alone, and a coarse one before it
+    assert key_of(passes) in candidates and choose(table, candidates) == key_of(passes)
 
 
 def test_ties_go_to_the_cheapest_candidate():
-    a, b, c = RefineParams(8, 4, 20.0, 1.25), RefineParams(8, 4, 20.0, 1.5), RefineParams(8, 4, 10.0, 1.25)
-    params = {key_of(p): p for p in (a, b, c)}
-    table = {key_of(a): {"delta1": 90.60}, key_of(b): {"delta1": 90.53}, key_of(c): {"delta1": 90.2}}
-    assert choose(table, params) == key_of(b)
+    one = RefineParams(8, 4, 20.0, 1.25)
+    a, b, c = (one,), (RefineParams(8, 4, 20.0, 1.5),), (RefineParams(8, 4, 10.0, 1.25),)
+    two = (RefineParams(16, 8, 20.0, 1.5), RefineParams(8, 4, 20.0, 1.5))
+    params = {key_of(p): p for p in (a, b, c, two)}
+    assert len(set(params)) == 4 and key_of(two) == "16/8 then 8/4 px, sigma 20 DN, flat 1.5"
+    table = {key_of(a): {"delta1": 90.60}, key_of(b): {"delta1": 90.53}, key_of(c): {"delta1": 90.2},
+             key_of(two): {"delta1": 90.62}}
+    assert choose(table, params) == key_of(b)  # one pass and the largest flat ratio, within 0.1 point
     table[key_of(b)]["delta1"] = 90.4
-    assert choose(table, params) == key_of(a)
+    assert choose(table, params) == key_of(a)  # a second pass costs more than a smaller flat ratio
+    table[key_of(c)]["delta1"] = 90.61
+    assert choose(table, params) == key_of(c)  # as cheap as a: the better one
+    table[key_of(two)]["delta1"] = 90.75
+    assert choose(table, params) == key_of(two)  # worth its cost only beyond the tie
 
 
 def test_on_the_real_day_frame_the_refined_depth_is_not_worse(real_day):

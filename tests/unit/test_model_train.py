@@ -329,8 +329,8 @@ def test_ship_writes_a_model_the_runtime_loads_with_a_card_that_states_its_metri
     assert "realtime_stage2_int8+range_prior" in sim_rows
     # the depth refinement is chosen again for the model that now ships
     refine = json.loads((tmp_path / "out" / "depth_refine.json").read_text())
-    assert refine["model_sha256"] == card["sha256"] and refine["params"]["radius"] == 8
-    assert set(refine["validation"]) >= {"none", key_of(RefineParams(**refine["params"]))}
+    assert refine["model_sha256"] == card["sha256"] and refine["passes"][-1]["radius"] == 8
+    assert set(refine["validation"]) >= {"none", key_of(tuple(RefineParams(**p) for p in refine["passes"]))}
     assert 0 < drive["lsq"]["completeness"] < 100 and drive["realtime_stage2_int8"]["completeness"] == 100
     md = model.with_suffix(".md").read_text()
     assert "## HIL drive" in md and card["sha256"] in md

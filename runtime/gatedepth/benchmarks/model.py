@@ -202,18 +202,21 @@ def fast_and_shipped_ms(path: Path, frame_sets: list[np.ndarray], repeats: int,
 
 
 def refine_ms(path: Path, frame_sets: list[np.ndarray], repeats: int,
-              threads: int = 0) -> tuple[float, float]:
-    """ModelDecoder.decode with and without the depth refinement (gatedepth.depth_refine), side by
-    side."""
+              threads: int = 0) -> tuple[float, float, float]:
+    """ModelDecoder.decode with the shipped depth refinement (gatedepth.depth_refine), with its last
+    pass alone (NaN where it has one pass) and without it, side by side."""
     from gatedepth.model_runtime import ModelDecoder
 
     with_refine = ModelDecoder(path, threads=threads)
     if with_refine.refiner is None:
-        return float("nan"), float("nan")
+        return float("nan"), float("nan"), float("nan")
     print(f"bench: {path.name}: depth refinement {with_refine.refine_note}", flush=True)
-    without = ModelDecoder(path, threads=threads, refine=None)
-    on, off = alternating_ms([with_refine, without], frame_sets, repeats)
-    return on, off
+    passes = with_refine.refiner.passes
+    decoders = [with_refine, ModelDecoder(path, threads=threads, refine=None)]
+    if len(passes) > 1:
+        decoders.append(ModelDecoder(path, threads=threads, refine=passes[-1:]))
+    times = alternating_ms(decoders, frame_sets, repeats)
+    return times[0], times[2] if len(passes) > 1 else float("nan"), times[1]
 
 
 def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
@@ -247,8 +250,9 @@ def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
         out["ms_decoder_end_to_end_1thread"], out["ms_decoder_graph_as_shipped_1thread"] = one
         out["ms_decoder_without_range_prior"] = decoder_ms(path, frame_sets, repeats, range_prior=False)
         for suffix, threads in (("", 0), ("_1thread", 1)):
-            on, off = refine_ms(path, frame_sets, repeats, threads)
+            on, last, off = refine_ms(path, frame_sets, repeats, threads)
             out[f"ms_decoder_refined{suffix}"], out[f"ms_decoder_unrefined{suffix}"] = on, off
+            out[f"ms_decoder_refined_last_pass{suffix}"] = last
     return out
 
 
@@ -315,6 +319,10 @@ def summary_text(r: dict) -> str:
                     on, off = m[f"ms_decoder_refined{suffix}"], m[f"ms_decoder_unrefined{suffix}"]
                     lines.append(f"{'':9s} depth refinement ({label}, side by side): {on:.0f} against "
                                  f"{off:.0f} ms without, {on - off:+.1f} ms ({on / off:.2f}x)")
+                    last = m.get(f"ms_decoder_refined_last_pass{suffix}", float("nan"))
+                    if np.isfinite(last):
+                        lines.append(f"{'':9s}   its last pass alone {last:.0f} ms: the passes before "
+                                     f"it cost {on - last:+.1f} ms ({on / last:.2f}x)")
         lines.append(f"{'':9s} convs {m['conv_gmacs_per_frame']:.1f} GMAC, {m['int8_conv_ms']:.0f} ms -> "
                      f"{m['int8_conv_tops']:.2f} int8 TOPS")
     lines.append(f"MatMulInteger {MATMUL_MKN}: {r['matmulinteger_tops']:.2f} int8 TOPS")
