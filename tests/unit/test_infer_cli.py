@@ -230,3 +230,21 @@ def test_a_full_disk_midway_is_a_clear_error_and_leaves_nothing(tmp_path, capsys
     assert main(["infer", str(tmp_path / "ds"), "--split", "test_night", "--out", str(out)]) == 1
     assert f"--out {out}: cannot write the results (No space left on device)" in capsys.readouterr().err
     assert calls == ["f0.npz", "f1.npz"] and not out.exists() and _no_staging_left(tmp_path)
+
+
+def test_refine_off_gives_the_network_depth_and_is_refused_where_nothing_refines(tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    outs = {}
+    for mode in ("on", "off"):
+        out = tmp_path / mode
+        assert main(["infer", str(REAL), "--ids", REAL_ID, "--method", "model", "--refine", mode,
+                     "--out", str(out), "--no-png"]) == 0
+        with np.load(out / f"{REAL_ID}.npz") as z:
+            outs[mode] = z["arr_0"]
+        outs[mode + "_meta"] = json.loads((out / "meta.json").read_text())["refine"]
+    assert outs["off_meta"] == "not used" and "guided median" in outs["on_meta"]
+    changed = (outs["on"] != outs["off"]).mean()
+    assert 0.01 < changed < 0.5  # the refinement moved edges, not the whole frame
+    assert main(["infer", str(REAL), "--ids", REAL_ID, "--method", "lsq", "--refine", "off",
+                 "--out", str(tmp_path / "lsq")]) != 0
+    assert "--refine off is only used with --method model" in capsys.readouterr().err

@@ -49,6 +49,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gates", type=Path, default=None,
                         help="gate config JSON (default: ROOT/gates.json or ROOT/simulation.json, "
                         "else the shipped calibration's gates)")
+    parser.add_argument("--refine", choices=("on", "off"), default="on",
+                        help="--method model: on moves the network's depth edges onto the slices' edges "
+                             "(gatedepth.depth_refine, the shipped card); off: the network's depth with its "
+                             "range prior only (default on)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--no-png", action="store_true", help="skip the colourised pictures")
 
@@ -153,7 +157,12 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--model is only used with --method {' or '.join(MODEL_METHODS)}")
     ids = list(dict.fromkeys(i for _, g in groups for i in g))
     check_inputs(ds, ids)
-    kw = {"model_path": args.model} if args.method in MODEL_METHODS and args.model is not None else {}
+    kw: dict[str, object] = (
+        {"model_path": args.model} if args.method in MODEL_METHODS and args.model is not None else {})
+    if args.refine == "off":
+        if args.method != "model":
+            raise CommandError("--refine off is only used with --method model (fused and lsq do not refine)")
+        kw["refine"] = None
     try:
         decoder = get_decoder(args.method, **kw)
     except (DecoderUnavailable, OSError, ValueError, RuntimeError) as exc:  # e.g. model file missing
@@ -169,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
             t_decode = _decode_all(ds, ids, chooser, decoder, gates, staging.path, args)
             meta = {"method": args.method, "model": str(args.model) if args.model else None,
                     "dataset": str(args.root), "gates": gates.to_dict(), "frames": len(ids),
+                    "refine": getattr(decoder, "refine_note", None),
                     "decode_seconds_per_frame": t_decode / max(len(ids), 1)}
             if args.method == "fused":
                 meta["npz_keys"] = {"arr_0": "depth [m]", "confidence": "P(|error| < 5 % of depth), 0..1",
