@@ -41,6 +41,7 @@ MAX_TAPS = 289  # GD_REFINE_MAX_TAPS (depth_refine.h; a test keeps them equal)
 MAX_THREADS = 16  # GD_REFINE_MAX_THREADS
 WEIGHT_ONE = 1 << 16  # a neighbour that looks exactly like the pixel (at most GD_REFINE_WEIGHT_MAX)
 MAX_WEIGHTS = 1024  # table entries: the squared DN distance is binned so the Gaussian's tail fits
+MAX_PASSES = 4  # a card asking for more is refused rather than run for seconds per frame
 
 
 class DepthRefineError(ValueError):
@@ -93,6 +94,8 @@ def passes_of(params: RefineParams | Sequence[RefineParams]) -> Passes:
     out = (params,) if isinstance(params, RefineParams) else tuple(params)
     if not out or not all(isinstance(p, RefineParams) for p in out):
         raise DepthRefineError(f"depth refine: passes must be one or more RefineParams, got {params!r}")
+    if len(out) > MAX_PASSES:
+        raise DepthRefineError(f"depth refine: {len(out)} passes, at most {MAX_PASSES}")
     return out
 
 

@@ -162,6 +162,10 @@ def test_the_card_is_refused_when_corrupt_and_a_missing_one_means_no_refinement(
     (tmp_path / "nopass.json").write_text(json.dumps({"passes": []}))
     with pytest.raises(DepthRefineError, match="one or more"):
         load_params(tmp_path / "nopass.json")
+    one = {"radius": 2, "step": 1, "sigma_dn": 20.0, "flat_ratio": 1.05}
+    (tmp_path / "many.json").write_text(json.dumps({"passes": [one] * 5}))
+    with pytest.raises(DepthRefineError, match="5 passes, at most 4"):
+        load_params(tmp_path / "many.json")
     with pytest.raises(ModelIntegrityError, match="not a valid"):
         ModelDecoder(REALTIME_MODEL, refine=tmp_path / "nokey.json")
     missing = ModelDecoder(REALTIME_MODEL, refine=tmp_path / "none.json")

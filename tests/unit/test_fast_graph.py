@@ -104,7 +104,11 @@ def test_a_faster_graph_that_differs_on_the_check_frames_is_not_used(monkeypatch
     fs = random_frame_set((64, 128), seed=10)
     depth, _ = dec.decode(fs[:3], fs[3], default_gates())  # the graph as shipped decodes
     want = np.clip(shipped_depth(dec, fs[:3], fs[3])[0, 0], dec.card.min_depth_m, dec.card.max_depth_m)
-    assert np.array_equal(depth, dec.range_prior.apply(want, fs[:3]) if dec.range_prior else want)
+    if dec.range_prior is not None:
+        want = dec.range_prior.apply(want, fs[:3])
+    if dec.refiner is not None:  # the runtime's steps after the network, as it runs them
+        want = dec.refiner.refine(want, fs[:3])
+    assert np.array_equal(depth, want)
 
 
 def test_dark_levels_that_are_not_whole_numbers_take_the_general_path_and_agree():
