@@ -38,8 +38,8 @@ static inline size_t clamp_index(ptrdiff_t i, size_t n)
  *
  * Up to COUNT_TAPS taps (the shipped windows have 25), the weight at or below every tap is counted
  * at once: n x n compares, four taps per vector, with no branch on the data (the taps' order is
- * random to a branch predictor). That is twice as fast as a select on those windows. More taps:
- * quickselect with three-way partitions that do not branch on the data either.
+ * random to a branch predictor). That makes the median about twice as fast as a select on those
+ * windows. More taps: quickselect with three-way partitions that do not branch on the data either.
  */
 #define COUNT_TAPS 32
 
@@ -222,7 +222,7 @@ static float refine_pixel(const struct share *j, const size_t *rows, int side, s
 	wts[0] = 0;
 	const int inside = x >= (size_t)p->radius && x + (size_t)p->radius < j->w;
 	for (int ky = 0; ky < side; ky++) {
-		const size_t left = rows[ky] + x - (size_t)p->radius; /* used inside only: no wrap */
+		const size_t left = rows[ky] + x - (size_t)p->radius; /* meaningful (and used) inside only */
 		for (int kx = 0; kx < side; kx++) {
 			const size_t q = inside ? left + (size_t)(kx * p->step) : rows[ky] + tap_col(j, x, kx);
 			const int64_t e0 = s0[q] - g0, e1 = s1[q] - g1, e2 = s2[q] - g2;
