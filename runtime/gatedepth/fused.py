@@ -350,9 +350,10 @@ class FusedDecoder:
 
     ``threads`` is shared: onnxruntime's intra-op threads for the network, then as many workers
     for the per-pixel fit (0 = all cores). Its network runs without the depth refinement
-    (:mod:`gatedepth.depth_refine`): its frame budget has no room for it (the refinement costs
-    about as much as a quarter of the network here). Bound to the network's gates like :class:`ModelDecoder`
-    (:class:`gatedepth.decoders.DecoderChooser` falls back to least squares for other gates).
+    (:mod:`gatedepth.depth_refine`): its frame budget has no room for it (the refinement's two
+    passes cost about two thirds of the network's time). Bound to the network's gates like
+    :class:`ModelDecoder` (:class:`gatedepth.decoders.DecoderChooser` falls back to least squares
+    for other gates).
     """
 
     name = "fused"
