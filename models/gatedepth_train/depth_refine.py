@@ -67,15 +67,15 @@ def cost(passes: Passes) -> tuple[int, float]:
     return len(passes), -min(p.flat_ratio for p in passes)
 
 
-def runtime_frames(data: Path, splits: tuple[str, ...], dec: ModelDecoder, max_frames: int = 0
-                   ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(slices, the runtime's depth without refinement, dense ground truth) of every frame of the
-    splits, each with and without its ambient exposure."""
+def runtime_frames(data: Path, splits: tuple[str, ...], dec: ModelDecoder, max_frames: int = 0,
+                   what: str = "depth refine") -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(slices, ``dec``'s depth, dense ground truth) of every frame of the splits, each with and
+    without its ambient exposure; ``what`` labels the progress bar."""
     ds, gates = Dataset(data), default_gates()
     out = []
     for split in splits:
         ids = ds.read_split(split)
-        for fid in tqdm(ids[:max_frames] if max_frames else ids, desc=f"depth refine: {split}", unit="frame"):
+        for fid in tqdm(ids[:max_frames] if max_frames else ids, desc=f"{what}: {split}", unit="frame"):
             slices, ambient, gt = ds.read_slices(fid), ds.read_ambient(fid), ds.read_dense(fid)
             for amb in (ambient, None) if ambient is not None else (None,):
                 out.append((slices, dec.decode(slices, amb, gates)[0], gt))
@@ -165,7 +165,7 @@ def choose(table: dict[str, dict], params: dict[str, Passes]) -> str:
 
 
 def build(data: Path, model: Path, out: Path, max_frames: int = 0, docs: Path | None = None) -> dict:
-    dec = ModelDecoder(model, refine=None)
+    dec = ModelDecoder(model, refine=None, confidence=None)
     params = {key_of(p): p for p in candidates()}
     val = runtime_frames(data, ("val_day", "val_night"), dec, max_frames)
     table = scores(val, {"none": None, **{k: DepthRefiner(p, threads=0) for k, p in params.items()}})

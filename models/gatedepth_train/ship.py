@@ -24,6 +24,7 @@ from gatedepth import REPO_ROOT
 from gatedepth.card_file import card_mismatch, card_path_for, sha256_of
 from gatedepth.dataset import Dataset, read_simulation_meta
 from gatedepth.decoders import LsqDecoder
+from gatedepth.depth_confidence import DEPTH_CONFIDENCE
 from gatedepth.depth_refine import DEPTH_REFINE
 from gatedepth.gates import GateConfig, default_gates
 from gatedepth.measurement import default_sensor
@@ -478,11 +479,15 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                                           + real_lidar_markdown(card["metrics_real_lidar"], name))
         print(f"shipped {dst} ({len(data_bytes) / 1e6:.1f} MB, {tag})")
     if EMBEDDED_DEFAULT in variants:  # chosen with the embedded default as the runtime decodes it
+        from .depth_confidence import build as build_depth_confidence
         from .depth_refine import build as build_depth_refine
 
-        build_depth_refine(data, Path(opts.out) / f"gated2depth_{EMBEDDED_DEFAULT}_int8.onnx",
-                           Path(opts.out) / DEPTH_REFINE.name, max_frames=getattr(opts, "eval_frames", 0),
-                           docs=opts.docs)
+        out = Path(opts.out)
+        model, frames = out / f"gated2depth_{EMBEDDED_DEFAULT}_int8.onnx", getattr(opts, "eval_frames", 0)
+        build_depth_refine(data, model, out / DEPTH_REFINE.name, max_frames=frames, docs=opts.docs)
+        # counted on the decode the runtime now runs: that model with that refinement
+        build_depth_confidence(data, model, out / DEPTH_CONFIDENCE.name, refine=out / DEPTH_REFINE.name,
+                               max_frames=frames, docs=opts.docs)
 
 
 REAL_LIDAR_HEADING = "## Real frames with lidar"

@@ -20,6 +20,7 @@ import numpy as np
 
 from gatedepth import MODELS_DIR
 from gatedepth.card_file import card_mismatch, card_path_for
+from gatedepth.depth_confidence import DEPTH_CONFIDENCE, DepthConfidence, DepthConfidenceError
 from gatedepth.depth_refine import DEPTH_REFINE, DepthRefineError, DepthRefiner, RefineParams, load_params
 from gatedepth.gated_input import (
     INPUT_NAME,
@@ -156,7 +157,8 @@ class ModelDecoder:
     def __init__(self, model_path: Path | None = None, threads: int = 0, spin: bool = True,
                  range_prior: RangePrior | Path | None = RANGE_PRIOR, fast_graph: str = "now",
                  on_fast_graph: Callable[[str], None] | None = None,
-                 refine: RefineParams | Sequence[RefineParams] | Path | None = DEPTH_REFINE) -> None:
+                 refine: RefineParams | Sequence[RefineParams] | Path | None = DEPTH_REFINE,
+                 confidence: Path | None = DEPTH_CONFIDENCE) -> None:
         """``threads``: onnxruntime intra-op threads (0 = all cores). ``spin``: let them busy-wait
         between runs (onnxruntime's default); turn it off when other work shares the cores right
         after each run (the fused decoder's per-pixel fit), or the waiting threads steal their time.
@@ -168,6 +170,10 @@ class ModelDecoder:
         a card, one pass or several; default the shipped card, None = not), on ``threads`` threads;
         onnxruntime's then do not spin. A corrupt card is refused, a missing one means no refinement
         (``refine_note``).
+        ``confidence``: the card :meth:`decode_with_confidence` reads its per-pixel confidence from
+        (:mod:`gatedepth.depth_confidence`; None = no confidence). A corrupt card is refused; a
+        missing one, or one counted for another model or refinement, means no confidence
+        (``confidence_note``).
         ``fast_graph``: build the faster equivalent graph (:meth:`network_depth`) "now", in the
         "background" (it decodes on the graph as shipped until the faster one is checked; importing
         onnx alone takes 0.6 s on the host, far longer on an emulated ECU), "deferred" (in the
@@ -192,6 +198,7 @@ class ModelDecoder:
             raise ModelIntegrityError(f"{why}; the file is corrupt or was replaced without a new card — "
                                       "refusing to load it")
         self.refiner, self.refine_note = self._refiner(refine, threads)
+        self.confidence, self.confidence_note = self._confidence(confidence)
         # exact INT8 on every CPU (gatedepth.ort_options); the refinement's threads run right after
         # each network run, so onnxruntime's must not spin then
         opts = session_options(threads, spin and self.refiner is None, model=data)
@@ -323,6 +330,21 @@ class ModelDecoder:
             raise ModelIntegrityError(str(exc)) from exc
         return refiner, refiner.note
 
+    def _confidence(self, path: Path | None) -> tuple[DepthConfidence | None, str]:
+        if path is None:
+            return None, "not used"
+        if not Path(path).exists():
+            return None, f"{path}: missing, no confidence"
+        try:
+            conf = DepthConfidence.load(Path(path))
+        except DepthConfidenceError as exc:
+            raise ModelIntegrityError(str(exc)) from exc
+        passes = [p.as_dict() for p in self.refiner.passes] if self.refiner is not None else []
+        why = conf.binding_mismatch(self.card.sha256, passes)
+        if why is not None:
+            return None, f"{why}: no confidence"
+        return conf, f"{Path(path).name} (P(|error| < {conf.tolerance:.0%} of depth))"
+
     @property
     def calibration_id(self) -> str:
         return self.card.calibration_id
@@ -411,3 +433,15 @@ class ModelDecoder:
         if self.refiner is not None:
             depth = self.refiner.refine(depth, slices)
         return depth, valid
+
+    def decode_with_confidence(self, slices: np.ndarray, ambient: np.ndarray | None, gates: GateConfig
+                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """:meth:`decode` and the per-pixel confidence (float32 in [0, 1], 0 where there is no
+        estimate), or None without a confidence card for this decode (``confidence_note``)."""
+        depth, valid = self.decode(slices, ambient, gates)
+        if self.confidence is None:
+            return depth, valid, None
+        conf = self.confidence.confidence(depth, slices)
+        if not valid.all():
+            conf[~valid] = 0.0
+        return depth, valid, conf

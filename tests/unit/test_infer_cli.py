@@ -232,6 +232,20 @@ def test_a_full_disk_midway_is_a_clear_error_and_leaves_nothing(tmp_path, capsys
     assert calls == ["f0.npz", "f1.npz"] and not out.exists() and _no_staging_left(tmp_path)
 
 
+def test_model_writes_its_confidence_beside_the_depth(tmp_path):
+    pytest.importorskip("onnxruntime")
+    assert main(["infer", str(REAL), "--ids", REAL_ID, "--method", "model", "--out", str(tmp_path)]) == 0
+    with np.load(tmp_path / f"{REAL_ID}.npz") as z:
+        depth, conf = z["arr_0"], z["confidence"]
+    assert conf.dtype == np.float32 and conf.shape == depth.shape and (depth > 0).all()
+    assert 0 <= conf.min() < conf.max() <= 1
+    pic = cv2.imread(str(tmp_path / f"{REAL_ID}_confidence.png"), cv2.IMREAD_UNCHANGED)
+    assert pic.shape == depth.shape and pic.dtype == np.uint8
+    np.testing.assert_array_equal(pic, np.rint(conf * 255).astype(np.uint8))
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert "confidence" in meta["npz_keys"] and meta["confidence"].startswith("depth_confidence.json")
+
+
 def test_refine_off_gives_the_network_depth_and_is_refused_where_nothing_refines(tmp_path, capsys):
     pytest.importorskip("onnxruntime")
     outs = {}
@@ -241,8 +255,13 @@ def test_refine_off_gives_the_network_depth_and_is_refused_where_nothing_refines
                      "--out", str(out), "--no-png"]) == 0
         with np.load(out / f"{REAL_ID}.npz") as z:
             outs[mode] = z["arr_0"]
-        outs[mode + "_meta"] = json.loads((out / "meta.json").read_text())["refine"]
+            outs[mode + "_keys"] = set(z.files)
+        meta = json.loads((out / "meta.json").read_text())
+        outs[mode + "_meta"], outs[mode + "_conf"] = meta["refine"], meta["confidence"]
     assert outs["off_meta"] == "not used" and "guided median" in outs["on_meta"]
+    # the confidence table was counted with the refinement on: without it there is none
+    assert outs["on_keys"] == {"arr_0", "confidence"} and outs["off_keys"] == {"arr_0"}
+    assert "another depth refinement" in outs["off_conf"]
     changed = (outs["on"] != outs["off"]).mean()
     assert 0.01 < changed < 0.5  # the refinement moved edges, not the whole frame
     assert main(["infer", str(REAL), "--ids", REAL_ID, "--method", "lsq", "--refine", "off",

@@ -331,6 +331,12 @@ def test_ship_writes_a_model_the_runtime_loads_with_a_card_that_states_its_metri
     refine = json.loads((tmp_path / "out" / "depth_refine.json").read_text())
     assert refine["model_sha256"] == card["sha256"] and refine["passes"][-1]["radius"] == 8
     assert set(refine["validation"]) >= {"none", key_of(tuple(RefineParams(**p) for p in refine["passes"]))}
+    # and the confidence table is counted again, on that model with that refinement
+    conf = json.loads((tmp_path / "out" / "depth_confidence.json").read_text())
+    assert conf["model_sha256"] == card["sha256"] and conf["refine_passes"] == refine["passes"]
+    assert sum(map(sum, conf["counts"])) == conf["validation"]["pixels"] > 0
+    assert ModelDecoder(model, refine=tmp_path / "out" / "depth_refine.json",
+                        confidence=tmp_path / "out" / "depth_confidence.json").confidence is not None
     assert 0 < drive["lsq"]["completeness"] < 100 and drive["realtime_stage2_int8"]["completeness"] == 100
     md = model.with_suffix(".md").read_text()
     assert "## HIL drive" in md and card["sha256"] in md

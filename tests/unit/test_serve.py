@@ -22,7 +22,7 @@ from gatedepth import HW_DIR, REPO_ROOT
 from gatedepth.can import depth_status
 from gatedepth.cli import main
 from gatedepth.decoders import LsqDecoder
-from gatedepth.depth_ring import D, DepthRingReader
+from gatedepth.depth_ring import D, DepthRingReader, encode_confidence
 from gatedepth.depth_service import FALLBACK_CODE, Decoded, DepthService, shipped_model
 from gatedepth.gates import GateConfig, default_gates
 from gatedepth.ring import RingError, RingReader
@@ -128,14 +128,19 @@ def test_serve_publishes_the_models_depth_and_reports_on_can(built, tmp_path, ca
         assert f is not None and f.seq == 4
         meta = f.meta
         assert meta.fallback == FALLBACK_CODE["none"] and meta.model_id == model_id and meta.config_id == 1
-        assert f.meta.flags & D["GD_DEPTH_FLAG_LASER_ON"] and not f.has_confidence
+        assert f.meta.flags & D["GD_DEPTH_FLAG_LASER_ON"] and f.has_confidence
         # the times of the chain, in order (one CLOCK_MONOTONIC on this host)
         assert meta.exposure_mono_ns < meta.last_exposure_mono_ns < meta.read_mono_ns <= meta.done_mono_ns
         images = camera_images(f.meta.frame_set_seq)
-        want, valid = decoder.decode(images[:3], images[3], default_gates())
+        want, valid, conf = decoder.decode_with_confidence(images[:3], images[3], default_gates())
         np.testing.assert_allclose(f.depth, np.where(valid, want, 0.0), rtol=0, atol=1e-4)
         assert f.valid_pixels == int(np.count_nonzero(f.depth > 0))
-        np.testing.assert_array_equal(f.confidence, np.where(f.depth > 0, D["GD_DEPTH_CONF_UNKNOWN"], 0))
+        # the model's confidence, coded into the plane (0 = no estimate, 1..254 = 0..1)
+        assert conf is not None
+        plane = np.empty(conf.shape, np.uint8)
+        encode_confidence(valid, conf, plane)
+        np.testing.assert_array_equal(f.confidence, plane)
+        assert (plane >= 1).all() and len(np.unique(plane)) > 1
         # a C consumer reads the same frame, byte for byte
         c = c_latest(dring)
         assert int(c["seq"]) == 4 and int(c["frame_set_seq"]) == f.meta.frame_set_seq

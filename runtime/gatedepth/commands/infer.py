@@ -4,6 +4,8 @@ Writes ``OUT/<id>.npz`` (``arr_0``: float32 depth in metres at full size, 0 = no
 ``OUT/<id>.png`` (colourised 3-80 m) and ``OUT/meta.json`` (method, gates, timing). ``--method fused``
 adds ``confidence`` (float32, 0..1) and ``sigma_m`` (posterior standard deviation, metres) to each
 npz and ``OUT/<id>_confidence.png`` (grey, black 0 to white 1); see :mod:`gatedepth.fused`.
+``--method model`` adds the same ``confidence`` and picture where its confidence card describes
+the decode (:mod:`gatedepth.depth_confidence`: the shipped real-time network, refinement on).
 
 Every sample's slice files are checked before anything is decoded, and the outputs are written to
 a hidden folder beside OUT and moved into OUT only when every frame has been decoded (meta.json
@@ -141,8 +143,13 @@ def _decode(chooser: DecoderChooser | None, decoder: object, slices: np.ndarray,
     if hasattr(decoder, "decode_full"):
         res = decoder.decode_full(slices, ambient, gates)
         return res.depth, {"confidence": res.confidence, "sigma_m": res.sigma}
-    depth, valid = decoder.decode(slices, ambient, gates)  # type: ignore[attr-defined]
-    return np.where(valid, depth, 0.0).astype(np.float32), {}
+    with_conf = getattr(decoder, "decode_with_confidence", None)
+    if callable(with_conf):
+        depth, valid, conf = with_conf(slices, ambient, gates)
+        extra = {} if conf is None else {"confidence": conf}
+    else:
+        (depth, valid), extra = decoder.decode(slices, ambient, gates), {}  # type: ignore[attr-defined]
+    return np.where(valid, depth, 0.0).astype(np.float32), extra
 
 
 def run(args: argparse.Namespace) -> int:
@@ -179,10 +186,14 @@ def run(args: argparse.Namespace) -> int:
             meta = {"method": args.method, "model": str(args.model) if args.model else None,
                     "dataset": str(args.root), "gates": gates.to_dict(), "frames": len(ids),
                     "refine": getattr(decoder, "refine_note", None),
+                    "confidence": getattr(decoder, "confidence_note", None),
                     "decode_seconds_per_frame": t_decode / max(len(ids), 1)}
             if args.method == "fused":
                 meta["npz_keys"] = {"arr_0": "depth [m]", "confidence": "P(|error| < 5 % of depth), 0..1",
                                     "sigma_m": "posterior standard deviation [m]"}
+            elif getattr(decoder, "confidence", None) is not None:
+                meta["npz_keys"] = {"arr_0": "depth [m]", "confidence": "P(|error| < 5 % of depth), 0..1 "
+                                    "(frames least squares decoded have none)"}
             (staging.path / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
             staging.publish()
         except OSError as exc:  # disk full, permissions: nothing is left half-written either

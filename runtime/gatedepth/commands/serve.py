@@ -138,9 +138,10 @@ def _chooser(args: argparse.Namespace, threads: int) -> DecoderChooser:
         on_fast_graph=lambda note: print(f"serve: decoder graph: {note}", file=sys.stderr, flush=True))
     if chooser.model is None and args.require_model:
         raise CommandError(f"cannot load the INT8 model ({chooser.why_no_model})")
-    refine_note = getattr(chooser.model, "refine_note", None)
-    if refine_note is not None:
-        print(f"serve: depth refinement: {refine_note}", file=sys.stderr, flush=True)
+    for what, attr in (("depth refinement", "refine_note"), ("confidence", "confidence_note")):
+        note = getattr(chooser.model, attr, None)
+        if note is not None:
+            print(f"serve: {what}: {note}", file=sys.stderr, flush=True)
     return chooser
 
 

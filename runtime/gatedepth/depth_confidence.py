@@ -1,0 +1,128 @@
+"""How far each pixel of the network's depth is to be trusted: a per-pixel confidence for
+``--method model``, the same quantity the fused decoder reports (:mod:`gatedepth.fused`).
+
+confidence = P(|true - depth| < ``tolerance`` x depth), read from a table over two facts the runtime
+knows at every pixel:
+
+* whether the slices show laser signal there (max - min >= 55 DN, least squares' test): with it the
+  network reads a measurement, without it only the ambient appearance and the range prior;
+* how far the depth varies around the pixel: max / min over a ``window_px`` square, in bins of its
+  log. Depth edges are where the network's answer is least sure; but a depth that does not vary at
+  all is often the range prior's bound or the sky's far end, which are not sure either.
+
+The table is counted on the simulated validation split with the network as the runtime decodes it
+(range prior and refinement included): per cell, the fraction of pixels within the tolerance of
+the dense ground truth, shrunk towards the overall fraction by ``prior_weight`` pixels. It ships as a
+card (``models/quantized/depth_confidence.json``, built by ``gatedepth_train.depth_confidence``) bound
+to one model file and one refinement: another decode (another network, ``--refine off``) gets no
+confidence rather than a wrong one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from gatedepth import MODELS_DIR
+from gatedepth.range_prior import unlit
+
+DEPTH_CONFIDENCE = MODELS_DIR / "depth_confidence.json"
+SIGNAL_ROWS = ("laser", "no laser")  # the table's rows
+
+
+class DepthConfidenceError(ValueError):
+    """The confidence card is missing, corrupt or inconsistent; the message names the file and why."""
+
+
+def edge_bins(depth: np.ndarray, window_px: int, edges_log: np.ndarray) -> np.ndarray:
+    """(H, W) uint8: the bin of log(max / min) of the depth over the ``window_px`` square around each
+    pixel (border repeated), ``edges_log`` the bins' inner edges (increasing): the number of edges
+    at or below it. Depth must be > 0."""
+    d = np.ascontiguousarray(depth, dtype=np.float32)
+    kernel = np.ones((window_px, window_px), np.uint8)
+    ratio = cv2.dilate(d, kernel, borderType=cv2.BORDER_REPLICATE)
+    ratio /= cv2.erode(d, kernel, borderType=cv2.BORDER_REPLICATE)
+    out = np.zeros(d.shape, np.uint8)
+    for edge in np.exp(edges_log).astype(np.float32):  # a few compares: faster than a search per pixel
+        out += ratio >= edge
+    return out
+
+
+def cells(depth: np.ndarray, slices: np.ndarray, window_px: int, edges_log: np.ndarray) -> np.ndarray:
+    """(H, W) uint8: each pixel's table cell, row (laser signal or not) x (len(edges_log) + 1) + edge bin."""
+    out = edge_bins(depth, window_px, edges_log)
+    np.add(out, np.uint8(len(edges_log) + 1), out=out, where=unlit(slices))  # row 1: no laser signal
+    return out
+
+
+def shrunk_table(counts: np.ndarray, hits: np.ndarray, prior_weight: float) -> np.ndarray:
+    """Per cell (hits + w p) / (counts + w), p the fraction over all cells: a cell with few pixels
+    reads close to the overall fraction instead of 0 or 1."""
+    counts, hits = np.asarray(counts, np.float64), np.asarray(hits, np.float64)
+    p = hits.sum() / max(counts.sum(), 1.0)
+    return (hits + prior_weight * p) / (counts + prior_weight)
+
+
+class DepthConfidence:
+    """``confidence(depth, slices)`` from a card; :meth:`load` checks it."""
+
+    def __init__(self, card: dict, path: Path | str = "depth confidence card") -> None:
+        self.card, self.path = card, Path(path)
+        try:
+            self.tolerance = float(card["tolerance"])
+            self.window_px = int(card["window_px"])
+            self.edges_log = np.asarray(card["edge_log_ratio"], dtype=np.float64)
+            table = np.asarray(card["table"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DepthConfidenceError(f"{self.path}: not a valid depth confidence card ({exc!r})") from exc
+        n_bins = len(self.edges_log) + 1
+        if self.edges_log.ndim != 1 or not np.all(np.isfinite(self.edges_log)) or \
+                np.any(np.diff(self.edges_log) <= 0) or (self.edges_log.size and self.edges_log[0] <= 0):
+            raise DepthConfidenceError(f"{self.path}: edge_log_ratio must be positive and increasing, "
+                                       f"got {card['edge_log_ratio']}")
+        if table.shape != (len(SIGNAL_ROWS), n_bins):
+            raise DepthConfidenceError(f"{self.path}: table has shape {table.shape}, expected "
+                                       f"({len(SIGNAL_ROWS)}, {n_bins}) (signal x edge bins)")
+        if not (np.all(np.isfinite(table)) and table.min() >= 0.0 and table.max() <= 1.0):
+            raise DepthConfidenceError(f"{self.path}: table entries must be probabilities in [0, 1]")
+        if not (self.window_px >= 3 and self.window_px % 2 == 1):
+            raise DepthConfidenceError(f"{self.path}: window_px must be odd and at least 3, "
+                                       f"got {self.window_px}")
+        if not (0.0 < self.tolerance < 1.0 and math.isfinite(self.tolerance)):
+            raise DepthConfidenceError(f"{self.path}: tolerance must be in (0, 1), got {self.tolerance}")
+        self.table = table.astype(np.float32).ravel()
+
+    @classmethod
+    def load(cls, path: Path = DEPTH_CONFIDENCE) -> DepthConfidence:
+        path = Path(path)
+        try:
+            card = json.loads(path.read_text())
+        except FileNotFoundError as exc:
+            raise DepthConfidenceError(f"{path}: missing") from exc
+        except (OSError, ValueError) as exc:
+            raise DepthConfidenceError(f"{path}: cannot read the depth confidence card ({exc})") from exc
+        if not isinstance(card, dict):
+            raise DepthConfidenceError(f"{path}: not a valid depth confidence card (not an object)")
+        return cls(card, path)
+
+    def binding_mismatch(self, model_sha256: str, refine_passes: list[dict]) -> str | None:
+        """Why this table does not describe that decode (None if it does): ``refine_passes`` the
+        decode's refinement passes (``RefineParams.as_dict``), [] for none."""
+        if self.card.get("model_sha256") != model_sha256:
+            return f"{self.path.name}: counted for another model file"
+        if self.card.get("refine_passes") != refine_passes:
+            return f"{self.path.name}: counted with another depth refinement than the decode's"
+        return None
+
+    def confidence(self, depth: np.ndarray, slices: np.ndarray) -> np.ndarray:
+        """(H, W) float32 in [0, 1] for a finite, positive depth and its (3, H, W) raw slices."""
+        d = np.asarray(depth)
+        if d.ndim != 2 or np.shape(slices) != (3, *d.shape):
+            raise DepthConfidenceError(f"depth confidence: depth {d.shape} and slices {np.shape(slices)} "
+                                       "must be (H, W) and (3, H, W)")
+        with np.errstate(divide="ignore", invalid="ignore"):  # a 0 (no estimate) lands in the top bin
+            return np.take(self.table, cells(d, slices, self.window_px, self.edges_log))
