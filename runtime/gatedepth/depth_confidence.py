@@ -15,7 +15,8 @@ The table is counted on the simulated validation split with the network as the r
 the dense ground truth, shrunk towards the overall fraction by ``prior_weight`` pixels. It ships as a
 card (``models/quantized/depth_confidence.json``, built by ``gatedepth_train.depth_confidence``) bound
 to one model file and one refinement: another decode (another network, ``--refine off``) gets no
-confidence rather than a wrong one.
+confidence rather than a wrong one. Frames of another size than the range prior's are decoded
+without the prior; there the table is only an approximation.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from gatedepth.range_prior import unlit
 
 DEPTH_CONFIDENCE = MODELS_DIR / "depth_confidence.json"
 SIGNAL_ROWS = ("laser", "no laser")  # the table's rows
+MAX_BINS = 127  # a cell index fits a uint8
 
 
 class DepthConfidenceError(ValueError):
@@ -84,6 +86,10 @@ class DepthConfidence:
                 np.any(np.diff(self.edges_log) <= 0) or (self.edges_log.size and self.edges_log[0] <= 0):
             raise DepthConfidenceError(f"{self.path}: edge_log_ratio must be positive and increasing, "
                                        f"got {card['edge_log_ratio']}")
+        if n_bins > MAX_BINS:
+            raise DepthConfidenceError(f"{self.path}: {n_bins} edge bins, at most {MAX_BINS}")
+        if list(card.get("rows", SIGNAL_ROWS)) != list(SIGNAL_ROWS):
+            raise DepthConfidenceError(f"{self.path}: rows {card.get('rows')}, expected {list(SIGNAL_ROWS)}")
         if table.shape != (len(SIGNAL_ROWS), n_bins):
             raise DepthConfidenceError(f"{self.path}: table has shape {table.shape}, expected "
                                        f"({len(SIGNAL_ROWS)}, {n_bins}) (signal x edge bins)")

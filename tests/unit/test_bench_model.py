@@ -40,10 +40,12 @@ def test_bench_figures_are_measured_and_consistent(frame_sets):
     r = bench.bench_model(REALTIME_MODEL, frames, repeats=2, frame_sets=frame_sets)
     for k in ("ms_onnxruntime_int8", "ms_onnxruntime_fp32", "ms_decoder_end_to_end",
               "ms_decoder_without_range_prior", "ms_decoder_graph_as_shipped",
-              "ms_decoder_graph_as_shipped_1thread", "int8_conv_ms"):
+              "ms_decoder_graph_as_shipped_1thread", "int8_conv_ms", "ms_decoder_with_confidence",
+              "ms_decoder_without_confidence"):
         assert np.isfinite(r[k]) and r[k] > 0, k
     assert r["int8_speedup_vs_ort_fp32"] == pytest.approx(r["ms_onnxruntime_fp32"] / r["ms_onnxruntime_int8"])
     assert r["conv_gmacs_per_frame"] > 0.1  # counted on a full 1280x720 frame
     text = bench.summary_text({"frame": "640x360", "paper": "skipped: test", "realtime": r,
                                "matmulinteger_tops": 1.0})
     assert "runtime decode" in text and "realtime" in text and "the graph as shipped" in text
+    assert "per-pixel confidence (side by side)" in text

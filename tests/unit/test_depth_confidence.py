@@ -75,6 +75,8 @@ def test_no_estimate_pixels_do_not_raise():
     ({"edge_log_ratio": [0.03, 0.01, 0.06, 0.12, 0.25]}, "positive and increasing"),
     ({"edge_log_ratio": [-0.01, 0.03, 0.06, 0.12, 0.25]}, "positive and increasing"),
     ({"window_px": 4}, "window_px must be odd"),
+    ({"rows": ["no laser", "laser"]}, "rows"),
+    ({"edge_log_ratio": [0.001 * (i + 1) for i in range(127)]}, "at most 127"),
     ({"tolerance": 0.0}, "tolerance must be in"),
     ({"tolerance": "five"}, "not a valid depth confidence card"),
 ])

@@ -219,6 +219,29 @@ def refine_ms(path: Path, frame_sets: list[np.ndarray], repeats: int,
     return times[0], times[2] if len(passes) > 1 else float("nan"), times[1]
 
 
+class _WithConfidence:
+    """A decoder's ``decode_with_confidence`` under the name :func:`alternating_ms` calls."""
+
+    def __init__(self, dec: object) -> None:
+        self.dec = dec
+
+    def decode(self, slices: np.ndarray, ambient: np.ndarray | None, gates: object) -> object:
+        return self.dec.decode_with_confidence(slices, ambient, gates)  # type: ignore[attr-defined]
+
+
+def confidence_ms(path: Path, frame_sets: list[np.ndarray], repeats: int,
+                  threads: int = 0) -> tuple[float, float]:
+    """The same decoder's decode with its per-pixel confidence (gatedepth.depth_confidence) and
+    without, side by side (NaN where the model has no confidence card)."""
+    from gatedepth.model_runtime import ModelDecoder
+
+    dec = ModelDecoder(path, threads=threads)
+    if dec.confidence is None:
+        return float("nan"), float("nan")
+    with_conf, without = alternating_ms([_WithConfidence(dec), dec], frame_sets, repeats)
+    return with_conf, without
+
+
 def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
                 frame_sets: list[np.ndarray] | None = None) -> dict:
     int8_bytes = path.read_bytes()
@@ -253,6 +276,8 @@ def bench_model(path: Path, frames: list[np.ndarray], repeats: int,
             on, last, off = refine_ms(path, frame_sets, repeats, threads)
             out[f"ms_decoder_refined{suffix}"], out[f"ms_decoder_unrefined{suffix}"] = on, off
             out[f"ms_decoder_refined_last_pass{suffix}"] = last
+        out["ms_decoder_with_confidence"], out["ms_decoder_without_confidence"] = confidence_ms(
+            path, frame_sets, repeats)
     return out
 
 
@@ -323,6 +348,10 @@ def summary_text(r: dict) -> str:
                     if np.isfinite(last):
                         lines.append(f"{'':9s}   its last pass alone {last:.0f} ms: the passes before "
                                      f"it cost {on - last:+.1f} ms ({on / last:.2f}x)")
+            if np.isfinite(m.get("ms_decoder_with_confidence", float("nan"))):
+                on, off = m["ms_decoder_with_confidence"], m["ms_decoder_without_confidence"]
+                lines.append(f"{'':9s} per-pixel confidence (side by side): {on:.0f} against {off:.0f} ms "
+                             f"without, {on - off:+.1f} ms ({on / off:.2f}x)")
         lines.append(f"{'':9s} convs {m['conv_gmacs_per_frame']:.1f} GMAC, {m['int8_conv_ms']:.0f} ms -> "
                      f"{m['int8_conv_tops']:.2f} int8 TOPS")
     lines.append(f"MatMulInteger {MATMUL_MKN}: {r['matmulinteger_tops']:.2f} int8 TOPS")
