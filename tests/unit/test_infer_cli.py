@@ -246,6 +246,36 @@ def test_model_writes_its_confidence_beside_the_depth(tmp_path):
     assert "confidence" in meta["npz_keys"] and meta["confidence"].startswith("depth_confidence.json")
 
 
+def test_min_confidence_answers_fewer_pixels_and_fewer_wrong_ones(tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    from gatedepth.metrics import REAL_BORDER_PX, REAL_CLIP, compute_metrics, evaluation_mask
+    from real_frames import REAL_DAY, REAL_DAY_ID
+
+    outs = {}
+    for name, extra in (("all", []), ("sure", ["--min-confidence", "0.5"])):
+        assert main(["infer", str(REAL_DAY), "--ids", REAL_DAY_ID, "--method", "model", *extra,
+                     "--out", str(tmp_path / name), "--no-png"]) == 0
+        with np.load(tmp_path / name / f"{REAL_DAY_ID}.npz") as z:
+            outs[name] = (z["arr_0"], z["confidence"])
+    (full, conf), (sure, conf_sure) = outs["all"], outs["sure"]
+    np.testing.assert_array_equal(conf, conf_sure)
+    np.testing.assert_array_equal(sure, np.where(conf >= 0.5, full, 0))
+    assert json.loads((tmp_path / "sure" / "meta.json").read_text())["min_confidence"] == 0.5
+    gt = Dataset(REAL_DAY).read_lidar(REAL_DAY_ID)
+    mask = evaluation_mask(gt.shape, REAL_BORDER_PX)
+    m_all, m_sure = (compute_metrics(d, gt, mask, REAL_CLIP) for d in (full, sure))
+    assert m_all["completeness"] == 100 and 10 < m_sure["completeness"] < 90
+    assert m_sure["delta1"] > m_all["delta1"] + 3  # measured: 94.7 against 86.3 %
+    for bad, why in ((["--method", "lsq", "--min-confidence", "0.5"], "gives no confidence here"),
+                     (["--method", "model", "--refine", "off", "--min-confidence", "0.5"],
+                      "another depth refinement"),
+                     (["--method", "model", "--min-confidence", "1.5"], "must be within 0..1"),
+                     (["--method", "model", "--min-confidence", "nan"], "must be within 0..1")):
+        assert main(["infer", str(REAL_DAY), "--ids", REAL_DAY_ID, *bad, "--out", str(tmp_path / "bad")]) != 0
+        assert why in capsys.readouterr().err
+        assert not (tmp_path / "bad").exists()
+
+
 def test_refine_off_gives_the_network_depth_and_is_refused_where_nothing_refines(tmp_path, capsys):
     pytest.importorskip("onnxruntime")
     outs = {}

@@ -6,6 +6,8 @@ adds ``confidence`` (float32, 0..1) and ``sigma_m`` (posterior standard deviatio
 npz and ``OUT/<id>_confidence.png`` (grey, black 0 to white 1); see :mod:`gatedepth.fused`.
 ``--method model`` adds the same ``confidence`` and picture where its confidence card describes
 the decode (:mod:`gatedepth.depth_confidence`: the shipped real-time network, refinement on).
+``--min-confidence C`` then leaves pixels below C unanswered (0), as a depth camera's confidence
+threshold does: fewer pixels, fewer wrong ones.
 
 Every sample's slice files are checked before anything is decoded, and the outputs are written to
 a hidden folder beside OUT and moved into OUT only when every frame has been decoded (meta.json
@@ -55,6 +57,10 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="--method model: on moves the network's depth edges onto the slices' edges "
                              "(gatedepth.depth_refine, the shipped card); off: the network's depth with its "
                              "range prior only (default on)")
+    parser.add_argument("--min-confidence", type=float, default=None, metavar="C",
+                        help="answer only pixels whose confidence is at least C (0..1; the others get 0 = "
+                             "no estimate): --method fused, or model with its confidence card. Frames that "
+                             "fall back to least squares keep its answer (measured pixels only)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--no-png", action="store_true", help="skip the colourised pictures")
 
@@ -170,10 +176,16 @@ def run(args: argparse.Namespace) -> int:
         if args.method != "model":
             raise CommandError("--refine off is only used with --method model (fused and lsq do not refine)")
         kw["refine"] = None
+    if args.min_confidence is not None and not 0.0 <= args.min_confidence <= 1.0:  # NaN too
+        raise CommandError(f"--min-confidence {args.min_confidence}: must be within 0..1")
     try:
         decoder = get_decoder(args.method, **kw)
     except (DecoderUnavailable, OSError, ValueError, RuntimeError) as exc:  # e.g. model file missing
         raise CommandError(f"--method {args.method}: {exc}") from exc
+    if args.min_confidence is not None and not (
+            hasattr(decoder, "decode_full") or getattr(decoder, "confidence", None) is not None):
+        why = getattr(decoder, "confidence_note", "it reports none")
+        raise CommandError(f"--min-confidence: --method {args.method} gives no confidence here ({why})")
     # A network bound to other gate settings: least squares, with a warning.
     chooser = DecoderChooser(decoder) if args.method in MODEL_METHODS else None
     try:
@@ -187,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
                     "dataset": str(args.root), "gates": gates.to_dict(), "frames": len(ids),
                     "refine": getattr(decoder, "refine_note", None),
                     "confidence": getattr(decoder, "confidence_note", None),
+                    "min_confidence": args.min_confidence,
                     "decode_seconds_per_frame": t_decode / max(len(ids), 1)}
             if args.method == "fused":
                 meta["npz_keys"] = {"arr_0": "depth [m]", "confidence": "P(|error| < 5 % of depth), 0..1",
@@ -221,6 +234,8 @@ def _decode_all(ds: Dataset, ids: list[str], chooser: DecoderChooser | None, dec
         except (RuntimeError, ValueError) as exc:  # onnxruntime failing, non-finite network output
             raise CommandError(f"{sample_id}: {exc}; nothing written") from exc
         t_decode += time.perf_counter() - t0
+        if args.min_confidence is not None and "confidence" in extra:
+            depth = np.where(extra["confidence"] >= args.min_confidence, depth, np.float32(0.0))
         save_depth(dest / f"{sample_id}.npz", depth, **extra)
         if not args.no_png:
             write_png(dest / f"{sample_id}.png", colorize_depth(depth, 3.0, 80.0))
