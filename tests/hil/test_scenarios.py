@@ -172,6 +172,11 @@ def test_1_steady_run_every_frame_set_in_order_depth_and_vehicle_time(rig: Rig, 
     want = np.where(valid, want, 0.0)
     got = np.load(rig.work / "runtime" / "depth" / f"{r['session']}-{r['seq']}.npy").astype(np.float32)
     assert np.allclose(got, want, rtol=2e-3, atol=0.01)
+    if decoder == "model":  # and its per-pixel confidence, from the same decode
+        conf = dec.decode_with_confidence(imgs[:3], imgs[3], g)[2]  # type: ignore[union-attr]
+        assert conf is not None and r.get("confidence_saved")
+        saved = np.load(rig.work / "runtime" / "confidence" / f"{r['session']}-{r['seq']}.npy")
+        assert np.allclose(saved.astype(np.float32), conf, atol=1e-3)
 
 
 def test_1_steady_run_vehicle_time_within_bound_of_true_time(rig: Rig, ring: RingAuditor) -> None:

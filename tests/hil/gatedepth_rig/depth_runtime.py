@@ -10,7 +10,8 @@ killed and restarted mid-run (scenario 7) and so its CPU use is its own.
 
 Output (``--out DIR``): ``results.jsonl``, one line per decoded frame set (seq, session,
 config id, decoder, skipped, torn, stage times, image digests, host CLOCK_MONOTONIC stamps);
-``depth/<session>-<seq>.npy`` (float16 metres) for every ``--save-every``-th result.
+``depth/<session>-<seq>.npy`` (float16 metres) for every ``--save-every``-th result, and
+``confidence/<session>-<seq>.npy`` (float16, 0..1) beside it where the decoder reports one.
 """
 
 from __future__ import annotations
@@ -58,6 +59,10 @@ class ResultLog:
         if self.save_every > 0 and self.done % self.save_every == 0:
             np.save(self.out / "depth" / f"{fs.session}-{fs.seq}.npy", r.depth.astype(np.float16))
             rec["saved"] = True
+            if r.confidence is not None:
+                conf = r.confidence.astype(np.float16)
+                np.save(self.out / "confidence" / f"{fs.session}-{fs.seq}.npy", conf)
+                rec["confidence_saved"] = True
         self.log.write(json.dumps(rec) + "\n")
         self.done += 1
 
@@ -66,6 +71,7 @@ def run(ring: Path, out: Path, model_path: Path | None, save_every: int, duratio
         max_results: int, threads: int = 1, depth_ring: str | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "depth").mkdir(exist_ok=True)
+    (out / "confidence").mkdir(exist_ok=True)
     deadline = time.monotonic() + duration if duration > 0 else float("inf")
     reader = open_reader(ring, deadline)
     if reader is None:

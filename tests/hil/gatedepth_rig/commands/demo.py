@@ -2,8 +2,9 @@
 
 Simulated camera -> gatedd (in the HIL rig VM, or on the host where the VM cannot run) -> frame
 ring -> INT8 model (least squares with a warning while no model matches the gates) -> depth, for
-a short simulated night drive. Writes a picture strip (slices, depth, ground truth, error) and
-the paper's metrics table, and says which mode it used.
+a short simulated night drive. Writes a picture strip (slices, ambient, depth, its confidence,
+ground truth, error) and the paper's metrics table, also on the pixels the model is confident
+about, and says which mode it used.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import numpy as np
 from gatedepth.cli import CommandError
 from gatedepth.commands.outputs import output_folder
 from gatedepth.model_runtime import PAPER_MODEL, REALTIME_MODEL
+
+CONFIDENT = 0.5  # the metrics row on the pixels the model is at least this sure of
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -64,7 +67,14 @@ def _live(results: Path, camera: object, stop_at: float) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gatedepth.metrics import aggregate, compute_metrics, format_table
-    from gatedepth.visualize import colorize_depth, error_map, gray10, text_picture, write_png
+    from gatedepth.visualize import (
+        colorize_depth,
+        confidence_picture,
+        error_map,
+        gray10,
+        text_picture,
+        write_png,
+    )
 
     from gatedepth_rig.camera_server import FrameSource
     from gatedepth_rig.session import SessionError, open_session
@@ -120,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     from gatedepth.decoders import LsqDecoder
     from gatedepth.gates import GateConfig
 
-    per_image, per_lsq, best = [], [], None
+    per_image, per_lsq, per_sure, best = [], [], [], None
     lsq = LsqDecoder()
     for r in results:
         s = served.get(r["seq"])
@@ -130,31 +140,38 @@ def run(args: argparse.Namespace) -> int:
         gt = source.scenes[s.scene].depth
         m = compute_metrics(depth, gt)
         per_image.append(m)
+        conf_file = rt_out / "confidence" / f"{r['session']}-{r['seq']}.npy"
+        conf = np.load(conf_file).astype(np.float32) if r.get("confidence_saved") else None
+        if conf is not None:
+            per_sure.append(compute_metrics(np.where(conf >= CONFIDENT, depth, 0.0), gt))
         if r["decoder"] != "lsq":  # the paper's baseline on the same frame sets, for comparison
             _, fs = source.frame_set(s.gates, s.scene)
             imgs = np.stack([fs[k] if s.laser[k] else fs[3] for k in range(3)] + [fs[3]])
             d, v = lsq.decode(imgs[:3], imgs[3], GateConfig.from_ring_fields(s.gates, s.config_id))
             per_lsq.append(compute_metrics(np.where(v, d, 0.0), gt))
         if best is None:
-            best = (r, s, depth, gt)
+            best = (r, s, depth, conf, gt)
     if best is None:
         raise CommandError("no decoded frame set could be matched to the simulated ground truth")
     decoders = sorted({r["decoder"] for r in results})
     label = f"{session.mode} {'+'.join(decoders)}"
     rows = [(label, aggregate(per_image))]
+    if per_sure:
+        rows.append((f"{label}, confidence >= {CONFIDENT:g}", aggregate(per_sure)))
     if per_lsq:
         rows.append(("lsq, same frame sets", aggregate(per_lsq)))
     table = format_table(rows,
                          title=f"gatedepth demo: {len(per_image)} frame sets scored against the simulated "
                                "ground truth (3-150 m)")
     print(table)
-    r, s, depth, gt = best
+    r, s, depth, conf, gt = best
     _, fs = source.frame_set(s.gates, s.scene)
-    tiles = [gray10(fs[k]) for k in range(3)]
-    tiles = [np.dstack([t] * 3) for t in tiles]
-    tiles += [colorize_depth(depth), colorize_depth(gt), error_map(depth, gt)]
+    tiles = [np.dstack([gray10(fs[k])] * 3) for k in range(4)]
+    # no confidence (least squares): the tile stays black
+    sure = confidence_picture(conf) if conf is not None else np.zeros(depth.shape, np.uint8)
+    tiles += [colorize_depth(depth), np.dstack([sure] * 3), colorize_depth(gt), error_map(depth, gt)]
     small = [t[::2, ::2] for t in tiles]
-    strip = np.vstack([np.hstack(small[:3]), np.hstack(small[3:])])
+    strip = np.vstack([np.hstack(small[:4]), np.hstack(small[4:])])
     write_png(out / "strip.png", strip)
     write_png(out / "metrics.png", text_picture(table))
     (out / "metrics.txt").write_text(table + "\n")
@@ -164,9 +181,11 @@ def run(args: argparse.Namespace) -> int:
         "frame_sets_published": len(served), "exposures": exposures, "decoded": len(results),
         "skipped": sum(x["skipped"] for x in results), "depth_rate_hz": rate,
         "metrics": aggregate(per_image), "wall_s": time.monotonic() - t_start,
+        **({f"metrics_confidence_ge_{CONFIDENT:g}": aggregate(per_sure)} if per_sure else {}),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"demo: {len(served)} frame sets captured, {len(results)} decoded ({rate:.1f}/s, "
           f"{summary['skipped']} skipped: the runtime takes the newest); strip {out / 'strip.png'} "
-          f"(top: slices 0-2; bottom: depth, ground truth, error); {summary['wall_s']:.0f} s wall")
+          f"(top: slices 0-2, ambient; bottom: depth, confidence, ground truth, error); "
+          f"{summary['wall_s']:.0f} s wall")
     return 0
