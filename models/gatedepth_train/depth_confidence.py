@@ -22,6 +22,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from gatedepth.confidence_metrics import CONFIDENCE_TOLERANCE, CONFIDENT, scored
 from gatedepth.dataset import Dataset
 from gatedepth.depth_confidence import SIGNAL_ROWS, DepthConfidence, cells, shrunk_table
 from gatedepth.depth_refine import DEPTH_REFINE
@@ -32,24 +33,11 @@ from gatedepth.visualize import colorize_depth, confidence_picture, error_map, g
 
 from .depth_refine import REAL_ROOT, runtime_frames
 
-TOLERANCE = 0.05  # the fused decoder's CONFIDENCE_TOLERANCE: one meaning of the ring's confidence plane
+TOLERANCE = CONFIDENCE_TOLERANCE  # the fused decoder's: one meaning of the ring's confidence plane
 WINDOW_PX = 5
 EDGE_LOG_RATIO = (0.01, 0.03, 0.06, 0.12, 0.25)  # bins of log(max / min) around the pixel, about doubling
 PRIOR_WEIGHT = 20.0  # pixels: only a nearly empty cell moves towards the overall fraction
-CONFIDENT = 0.5  # the threshold the report splits pixels at
 ECE_BINS = 10
-
-
-def scored(depth: np.ndarray, gt: np.ndarray, clip: tuple[float, float], mask: np.ndarray | None = None
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(pixels scored, within the tolerance, delta1) as the metrics score them: ground truth > 0 (in
-    ``mask``), both clipped to the evaluation range."""
-    has = np.isfinite(gt) & (gt > 0) & (depth > 0)
-    if mask is not None:
-        has &= mask
-    lo, hi = clip
-    d, t = np.clip(depth[has], lo, hi), np.clip(gt[has], lo, hi)
-    return has, np.abs(d - t) < TOLERANCE * d, np.maximum(d / t, t / d) < 1.25
 
 
 class Tally:
@@ -73,7 +61,8 @@ class Tally:
         self.d1_parts.append(d1)
 
     def report(self, table: np.ndarray) -> dict:
-        """How the table holds on these pixels."""
+        """How the table holds on these pixels, pooled over all of them (``gatedepth eval`` reports
+        the same figures per image, averaged)."""
         c = np.concatenate(self.cell_parts).astype(np.intp)
         hit = np.concatenate(self.hit_parts).astype(np.float64)
         d1 = np.concatenate(self.d1_parts)

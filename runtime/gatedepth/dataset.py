@@ -165,6 +165,26 @@ def read_depth_npz(path: Path, shape: tuple[int, int] | None = None, prediction:
     return depth if prediction else np.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0)
 
 
+def read_confidence_npz(path: Path, shape: tuple[int, int]) -> np.ndarray | None:
+    """The ``confidence`` array of a prediction's ``.npz`` (float32, 0..1), or None where it has
+    none; DatasetError where it is not a (H, W) map of finite values within 0..1."""
+    with np.load(path, allow_pickle=False) as z:
+        if "confidence" not in z:
+            return None
+        try:
+            raw = z["confidence"]
+        except ValueError as exc:
+            raise _not_npz(Path(path), f"confidence unreadable: {exc}") from exc
+    if not isinstance(raw, np.ndarray) or raw.dtype.kind not in "fiub":
+        raise _not_npz(Path(path), "confidence is not a numeric array")
+    conf = raw.astype(np.float32)
+    if conf.shape != tuple(shape):
+        raise DatasetError(f"{path}: confidence of shape {conf.shape}, the depth has {tuple(shape)}")
+    if not (np.isfinite(conf).all() and conf.min(initial=0.0) >= 0.0 and conf.max(initial=0.0) <= 1.0):
+        raise DatasetError(f"{path}: confidence must be finite and within 0..1")
+    return conf
+
+
 class Dataset:
     def __init__(self, root: Path, shape: tuple[int, int] | None = None) -> None:
         """``shape`` (H, W): required image size; None = whatever slice 0 has."""

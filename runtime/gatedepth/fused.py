@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import erf
 
+from gatedepth.confidence_metrics import CONFIDENCE_TOLERANCE
 from gatedepth.decoders import least_squares_for
 from gatedepth.gates import GateConfig
 from gatedepth.lsq import VALID_MIN_SPREAD, LeastSquares
@@ -56,7 +57,6 @@ from gatedepth.network_prior import PriorWidth, depth_gradient
 from gatedepth.noise import expected_variance
 from gatedepth.profiles import profiles_for
 
-CONFIDENCE_TOLERANCE = 0.05  # confidence = P(|true - answer| < 5 % of the answer)
 CHI2_99_ONE_DOF = 6.635  # 99 % point of chi^2 with one degree of freedom (3 slices - r - alpha)
 CHUNK = 32768  # lit pixels per work item at most: numpy's per-call cost stays small beside the work
 ROW_BLOCK = 90  # rows per work item of the whole-frame phases

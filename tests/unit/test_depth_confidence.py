@@ -25,7 +25,8 @@ from gatedepth.model_runtime import REALTIME_MODEL, ModelDecoder, ModelIntegrity
 from real_frames import REAL_DAY, REAL_DAY_ID
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "models"))
-from gatedepth_train.depth_confidence import Tally, scored  # noqa: E402
+from gatedepth.confidence_metrics import scored  # noqa: E402
+from gatedepth_train.depth_confidence import Tally  # noqa: E402
 
 EDGES = np.array([0.01, 0.03, 0.06, 0.12, 0.25])
 
@@ -191,3 +192,17 @@ def test_on_the_real_frame_confident_pixels_are_right_more_often(real_day):
     report = tally.report(dec.confidence.table.reshape(len(SIGNAL_ROWS), -1))
     assert report["pixels"] == has.sum() and report["delta1_confidence_ge_0.5"] == pytest.approx(
         100 * d1[sure].mean(), abs=0.01)
+
+
+def test_an_image_without_scored_pixels_is_left_out_of_the_mean():
+    from gatedepth.confidence_metrics import aggregate_confidence, confidence_metrics, format_confidence_table
+
+    depth, conf = np.full((4, 4), 10.0, np.float32), np.full((4, 4), 0.8, np.float32)
+    empty = confidence_metrics(depth, conf, np.zeros((4, 4), np.float32))
+    assert empty["n"] == 0 and np.isnan(empty["brier"])
+    right = confidence_metrics(depth, conf, np.full((4, 4), 10.2, np.float32))
+    assert right["within_tolerance"] == 100.0 and right["brier"] == pytest.approx(0.04)
+    assert np.isnan(right["delta1_rest"])  # no pixel below the threshold
+    agg = aggregate_confidence([empty, right])
+    assert agg["images"] == 1 and agg["brier"] == pytest.approx(0.04)
+    assert "nan" in format_confidence_table([("all", agg)])  # delta1_rest, shown as such

@@ -82,3 +82,43 @@ def test_missing_prediction_names_the_file(tmp_path, capsys):
     (tmp_path / "pred").mkdir()
     assert main(["eval", str(tmp_path / "sim"), "--pred", str(tmp_path / "pred")]) != 0
     assert "pred/test_day_000.npz: prediction missing" in capsys.readouterr().err
+
+
+def test_a_confidence_beside_the_depth_is_scored_too(tmp_path, capsys):
+    ids = _sim_dataset(tmp_path / "sim", n=1)
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    from gatedepth.dataset import Dataset
+
+    ds = Dataset(tmp_path / "sim")
+    for sid in ids["test_day"] + ids["test_night"]:
+        gt = ds.read_dense(sid)
+        depth = np.where(gt > 0, gt, 10.0).astype(np.float32)
+        depth[:, 30:] *= 1.5  # the right half wrong by 50 %, and its confidence says so
+        conf = np.where(np.arange(60) < 30, 0.9, 0.1)[None].repeat(40, 0).astype(np.float32)
+        np.savez_compressed(pred / f"{sid}.npz", depth, confidence=conf)
+    assert main(["eval", str(tmp_path / "sim"), "--pred", str(pred), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)["confidence"]
+    for label in ("day", "night"):
+        m = res[label]
+        assert m["share_confident"] == pytest.approx(50.0)  # columns 0-29 of the scored rows
+        assert m["within_tolerance"] == pytest.approx(50.0) and m["mean_confidence"] == pytest.approx(50.0)
+        assert m["delta1_confident"] == 100.0 and m["delta1_rest"] == 0.0
+        assert m["brier"] == pytest.approx(0.01)  # (0.9 - 1)^2 and (0.1 - 0)^2
+    assert main(["eval", str(tmp_path / "sim"), "--pred", str(pred)]) == 0
+    assert "confidence: P(|error| < 5 % of depth)" in capsys.readouterr().out
+    # a frame without one: that split has no confidence rows, the other keeps them
+    sid = ids["test_day"][0]
+    with np.load(pred / f"{sid}.npz") as z:
+        depth = z["arr_0"]
+    np.savez_compressed(pred / f"{sid}.npz", depth)
+    assert main(["eval", str(tmp_path / "sim"), "--pred", str(pred), "--json"]) == 0
+    assert set(json.loads(capsys.readouterr().out)["confidence"]) == {"night"}
+    # a broken confidence map is refused, naming the file
+    for bad, why in ((np.full((40, 60), np.nan, np.float32), "finite and within 0..1"),
+                     (np.full((40, 60), 1.5, np.float32), "finite and within 0..1"),
+                     (np.zeros((20, 60), np.float32), "confidence of shape (20, 60)")):
+        np.savez_compressed(pred / f"{sid}.npz", depth, confidence=bad)
+        assert main(["eval", str(tmp_path / "sim"), "--pred", str(pred)]) != 0
+        err = capsys.readouterr().err
+        assert why in err and f"{sid}.npz" in err

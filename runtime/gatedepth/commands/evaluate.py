@@ -6,6 +6,8 @@ clip 3-150 m. Prints one row per split (day / night) in the paper's table layout
 the same metrics per ground-truth range band (3-10, 10-20, 20-40, 40-80 m, and 80-150 m on
 simulated data) and on pixels with and without laser signal (max - min over the slices >= 55 DN).
 Non-finite or negative predicted depth is scored as a wrong answer and reported, never dropped.
+Where every prediction carries a ``confidence`` map (``infer --method fused``, or ``model`` with
+its confidence card), it is scored too (:mod:`gatedepth.confidence_metrics`).
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from tqdm import tqdm
 
 from gatedepth.cli import CommandError
 from gatedepth.commands.outputs import output_file, publish_folder, staging_folder, write_error
-from gatedepth.dataset import Dataset, DatasetError, read_depth_npz, select_ids
+from gatedepth.confidence_metrics import aggregate_confidence, confidence_metrics, format_confidence_table
+from gatedepth.dataset import Dataset, DatasetError, read_confidence_npz, read_depth_npz, select_ids
 from gatedepth.metrics import (
     REAL_BANDS_M,
     REAL_BORDER_PX,
@@ -60,9 +63,11 @@ Rows = list[tuple[str, dict[str, float]]]
 
 def evaluate(ds: Dataset, pred_dir: Path, groups: list[tuple[str, list[str]]], real: bool | None = None,
              progress: bool = True, error_maps: Path | None = None,
-             bands: dict[str, Rows] | None = None) -> tuple[Rows, bool]:
+             bands: dict[str, Rows] | None = None,
+             confidence: Rows | None = None) -> tuple[Rows, bool]:
     """Rows (label, aggregated metrics) and whether the real-data protocol was used. ``bands``,
-    if given, receives per group label the rows of the range-band and lit/unlit breakdown."""
+    if given, receives per group label the rows of the range-band and lit/unlit breakdown;
+    ``confidence`` the rows of the confidence figures of groups whose every prediction has one."""
     if real is None:  # simulated datasets carry dense depth
         first = groups[0][1][0]
         real = not (ds.root / "depth_compressed" / f"{first}.npz").is_file()
@@ -71,6 +76,7 @@ def evaluate(ds: Dataset, pred_dir: Path, groups: list[tuple[str, list[str]]], r
     for label, ids in groups:
         per_image = []
         per_band: dict[str, list[dict[str, float]]] = {}
+        per_conf: list[dict[str, float]] | None = []
         for sample_id in tqdm(ids, desc=f"eval {label}", unit="frame", disable=not progress):
             pred_path = pred_dir / f"{sample_id}.npz"
             if not pred_path.is_file():
@@ -90,6 +96,11 @@ def evaluate(ds: Dataset, pred_dir: Path, groups: list[tuple[str, list[str]]], r
                 raise DatasetError(f"{pred_path}: shape {pred.shape} != ground truth {gt.shape}")
             mask = evaluation_mask(gt.shape, REAL_BORDER_PX if real else 0)
             per_image.append(compute_metrics(pred, gt, mask, clip))
+            conf = read_confidence_npz(pred_path, pred.shape) if per_conf is not None else None
+            if conf is None:
+                per_conf = None  # a group is scored for confidence only if every frame has one
+            elif per_conf is not None:
+                per_conf.append(confidence_metrics(pred, conf, gt, mask, clip))
             if bands is not None:
                 found = banded_metrics(pred, gt, mask, clip, REAL_BANDS_M if real else SIM_BANDS_M,
                                        ds.read_slices(sample_id))
@@ -102,6 +113,8 @@ def evaluate(ds: Dataset, pred_dir: Path, groups: list[tuple[str, list[str]]], r
                     img = cv2.dilate(img, np.ones((3, 3), np.uint8))
                 write_png(error_maps / f"{sample_id}_error.png", img)
         rows.append((label, aggregate(per_image)))
+        if confidence is not None and per_conf:
+            confidence.append((label, aggregate_confidence(per_conf)))
         if bands is not None:
             bands[label] = [(band, aggregate(ms)) for band, ms in per_band.items()]
     return rows, real
@@ -122,10 +135,11 @@ def run(args: argparse.Namespace) -> int:
         ds = Dataset(args.root)
         groups = select_ids(ds, args.split, args.ids)
         bands: dict[str, Rows] = {}
+        conf_rows: Rows = []
         if args.error_maps is not None:
             maps = staging_folder(args.error_maps)
         rows, real = evaluate(ds, args.pred, groups, True if args.real else (False if args.sim else None),
-                              progress=not args.json, error_maps=maps, bands=bands)
+                              progress=not args.json, error_maps=maps, bands=bands, confidence=conf_rows)
         if maps is not None:
             publish_folder(maps, args.error_maps)
     except DatasetError as exc:
@@ -148,6 +162,9 @@ def run(args: argparse.Namespace) -> int:
     table = format_table(rows, title)
     for label, band_rows in bands.items():
         table += "\n\n" + format_table(band_rows, f"{label}: per range band (ground truth) and laser signal")
+    if conf_rows:
+        title = "confidence: P(|error| < 5 % of depth) on the same pixels (Brier a fraction, the rest in %)"
+        table += "\n\n" + format_confidence_table(conf_rows, title)
 
     def clean(m: dict[str, float]) -> dict[str, float | None]:
         return {k: (None if np.isnan(v) else v) for k, v in m.items()}
@@ -156,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"method": method, "protocol": "real" if real else "sim", "clip_m": [lo, hi],
                           "rows": {label: clean(m) for label, m in rows},
                           "bands": {label: {band: clean(m) for band, m in br}
-                                    for label, br in bands.items()}},
+                                    for label, br in bands.items()},
+                          "confidence": {label: clean(m) for label, m in conf_rows}},
                          indent=2))
     else:
         print(table)
