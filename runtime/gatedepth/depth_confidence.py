@@ -25,11 +25,15 @@ import json
 import math
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from gatedepth import MODELS_DIR
 from gatedepth.range_prior import unlit
+
+try:  # the host tools have opencv; the ECU's depth service does not (release/gdflash/wheels.py)
+    import cv2
+except ImportError:  # pragma: no cover - exercised on the ECU, and by a test that blocks it
+    cv2 = None
 
 DEPTH_CONFIDENCE = MODELS_DIR / "depth_confidence.json"
 SIGNAL_ROWS = ("laser", "no laser")  # the table's rows
@@ -40,15 +44,36 @@ class DepthConfidenceError(ValueError):
     """The confidence card is missing, corrupt or inconsistent; the message names the file and why."""
 
 
+def window_extremes(depth: np.ndarray, window_px: int, use_opencv: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(max, min) of a float32 image over the ``window_px`` square around each pixel, the border
+    repeated: with opencv where it is installed (dilate / erode, about 2 ms at 1280x720), else in
+    NumPy, separably (the same values; about 13 ms)."""
+    d = np.ascontiguousarray(depth, dtype=np.float32)
+    if cv2 is not None and use_opencv:
+        kernel = np.ones((window_px, window_px), np.uint8)
+        return (cv2.dilate(d, kernel, borderType=cv2.BORDER_REPLICATE),
+                cv2.erode(d, kernel, borderType=cv2.BORDER_REPLICATE))
+    r, (h, w) = window_px // 2, d.shape
+    padded = np.pad(d, r, mode="edge")
+    hi, lo = padded[:, :w].copy(), padded[:, :w].copy()  # along rows first, then along columns
+    for i in range(1, window_px):
+        np.maximum(hi, padded[:, i:i + w], out=hi)
+        np.minimum(lo, padded[:, i:i + w], out=lo)
+    top, bottom = hi[:h].copy(), lo[:h].copy()
+    for i in range(1, window_px):
+        np.maximum(top, hi[i:i + h], out=top)
+        np.minimum(bottom, lo[i:i + h], out=bottom)
+    return top, bottom
+
+
 def edge_bins(depth: np.ndarray, window_px: int, edges_log: np.ndarray) -> np.ndarray:
     """(H, W) uint8: the bin of log(max / min) of the depth over the ``window_px`` square around each
     pixel (border repeated), ``edges_log`` the bins' inner edges (increasing): the number of edges
     at or below it. Depth must be > 0."""
-    d = np.ascontiguousarray(depth, dtype=np.float32)
-    kernel = np.ones((window_px, window_px), np.uint8)
-    ratio = cv2.dilate(d, kernel, borderType=cv2.BORDER_REPLICATE)
-    ratio /= cv2.erode(d, kernel, borderType=cv2.BORDER_REPLICATE)
-    out = np.zeros(d.shape, np.uint8)
+    ratio, lo = window_extremes(depth, window_px)
+    ratio /= lo
+    out = np.zeros(ratio.shape, np.uint8)
     for edge in np.exp(edges_log).astype(np.float32):  # a few compares: faster than a search per pixel
         out += ratio >= edge
     return out

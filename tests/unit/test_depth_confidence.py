@@ -206,3 +206,41 @@ def test_an_image_without_scored_pixels_is_left_out_of_the_mean():
     agg = aggregate_confidence([empty, right])
     assert agg["images"] == 1 and agg["brier"] == pytest.approx(0.04)
     assert "nan" in format_confidence_table([("all", agg)])  # delta1_rest, shown as such
+
+
+@pytest.mark.parametrize("window", [3, 5, 7])
+def test_the_numpy_window_extremes_equal_opencv(window):
+    from gatedepth.depth_confidence import window_extremes
+
+    rng = np.random.default_rng(window)
+    d = rng.uniform(1, 150, (37, 53)).astype(np.float32)
+    d[10:20, 5:30] = 12.5  # flat patches and edges, as depth has
+    for a, b in zip(window_extremes(d, window), window_extremes(d, window, use_opencv=False), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_ecu_depth_service_gets_the_same_confidence_without_opencv(tmp_path):
+    """The ECU's slot has no opencv (release/gdflash/wheels.py): the depth service must import and
+    give the host's confidence without it."""
+    pytest.importorskip("onnxruntime")
+    import subprocess
+
+    script = tmp_path / "no_cv2.py"
+    script.write_text(
+        "import sys\n"
+        "sys.modules['cv2'] = None  # any import of it now fails, as on the ECU\n"
+        "import numpy as np\n"
+        "import gatedepth.commands.serve  # noqa: F401  the service's imports\n"
+        "from gatedepth.gates import default_gates\n"
+        "from gatedepth.model_runtime import ModelDecoder\n"
+        "z = np.load(sys.argv[1])\n"
+        "conf = ModelDecoder(fast_graph='off').decode_with_confidence(z['s'], None, default_gates())[2]\n"
+        "np.save(sys.argv[2], conf)\n")
+    ds = Dataset(REAL_DAY)
+    slices = ds.read_slices(REAL_DAY_ID)
+    np.savez(tmp_path / "in.npz", s=slices)
+    env = {**__import__("os").environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "runtime")}
+    subprocess.run([sys.executable, str(script), str(tmp_path / "in.npz"), str(tmp_path / "conf.npy")],
+                   check=True, env=env)
+    want = ModelDecoder(REALTIME_MODEL).decode_with_confidence(slices, None, default_gates())[2]
+    np.testing.assert_array_equal(np.load(tmp_path / "conf.npy"), want)
