@@ -77,6 +77,7 @@ class Tally:
 
         def delta1(sel: np.ndarray) -> float | None:
             return round(float(100 * d1[sel].mean()), 2) if sel.any() else None
+
         observed = np.where(self.counts > 0, self.hits / np.maximum(self.counts, 1), np.nan)
         return {
             "pixels": int(c.size),
