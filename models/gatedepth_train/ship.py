@@ -565,7 +565,9 @@ The runtime (`ModelDecoder`: `infer`, `serve`, `--method fused`, the HIL rig) cl
 depth on pixels without laser signal (max - min over the slices < 55 DN) into the range their image
 position allows. Pixels with laser signal keep the network's answer. Rows `+range_prior` are the
 network with the prior, the others the network alone. The runtime then also moves depth edges onto
-the slices' edges (`gatedepth.depth_refine`, with its own card `depth_refine.json`).
+the slices' edges (`gatedepth.depth_refine`, with its own card `depth_refine.json`). The embedded
+default's decode also reports a per-pixel confidence (`gatedepth.depth_confidence`, with its own
+card `depth_confidence.json`, counted for that network and that refinement only).
 - Range: quantiles {ref['quantile']:g} and {1 - ref['quantile']:g} of the depth at that position over the
   simulated training drives, per {ref['cell']}x{ref['cell']}-pixel block (`gatedepth.range_prior`).
 - File: `{ref['file']}`, sha256 `{ref['sha256']}`.
