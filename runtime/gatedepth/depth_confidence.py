@@ -30,11 +30,6 @@ import numpy as np
 from gatedepth import MODELS_DIR
 from gatedepth.range_prior import unlit
 
-try:  # the host tools have opencv; the ECU's depth service does not (release/gdflash/wheels.py)
-    import cv2
-except ImportError:  # pragma: no cover - exercised on the ECU, and by a test that blocks it
-    cv2 = None
-
 DEPTH_CONFIDENCE = MODELS_DIR / "depth_confidence.json"
 SIGNAL_ROWS = ("laser", "no laser")  # the table's rows
 MAX_BINS = 127  # a cell index fits a uint8
@@ -44,16 +39,11 @@ class DepthConfidenceError(ValueError):
     """The confidence card is missing, corrupt or inconsistent; the message names the file and why."""
 
 
-def window_extremes(depth: np.ndarray, window_px: int, use_opencv: bool = True
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def window_extremes(depth: np.ndarray, window_px: int) -> tuple[np.ndarray, np.ndarray]:
     """(max, min) of a float32 image over the ``window_px`` square around each pixel, the border
-    repeated: with opencv where it is installed (dilate / erode, about 2 ms at 1280x720), else in
-    NumPy, separably (the same values; about 13 ms)."""
+    repeated (opencv's dilate and erode give the same values): separably, in NumPy alone, because
+    the ECU's depth service has no opencv (release/gdflash/wheels.py)."""
     d = np.ascontiguousarray(depth, dtype=np.float32)
-    if cv2 is not None and use_opencv:
-        kernel = np.ones((window_px, window_px), np.uint8)
-        return (cv2.dilate(d, kernel, borderType=cv2.BORDER_REPLICATE),
-                cv2.erode(d, kernel, borderType=cv2.BORDER_REPLICATE))
     r, (h, w) = window_px // 2, d.shape
     padded = np.pad(d, r, mode="edge")
     hi, lo = padded[:, :w].copy(), padded[:, :w].copy()  # along rows first, then along columns

@@ -209,14 +209,18 @@ def test_an_image_without_scored_pixels_is_left_out_of_the_mean():
 
 
 @pytest.mark.parametrize("window", [3, 5, 7])
-def test_the_numpy_window_extremes_equal_opencv(window):
+def test_the_window_extremes_equal_opencv(window):
+    """opencv's dilate and erode (not used by the runtime) as an independent implementation."""
+    import cv2
     from gatedepth.depth_confidence import window_extremes
 
     rng = np.random.default_rng(window)
     d = rng.uniform(1, 150, (37, 53)).astype(np.float32)
     d[10:20, 5:30] = 12.5  # flat patches and edges, as depth has
-    for a, b in zip(window_extremes(d, window), window_extremes(d, window, use_opencv=False), strict=True):
-        np.testing.assert_array_equal(a, b)
+    kernel = np.ones((window, window), np.uint8)
+    hi, lo = window_extremes(d, window)
+    np.testing.assert_array_equal(hi, cv2.dilate(d, kernel, borderType=cv2.BORDER_REPLICATE))
+    np.testing.assert_array_equal(lo, cv2.erode(d, kernel, borderType=cv2.BORDER_REPLICATE))
 
 
 def test_the_ecu_depth_service_gets_the_same_confidence_without_opencv(tmp_path):
