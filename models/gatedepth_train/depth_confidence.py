@@ -23,15 +23,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 from gatedepth.confidence_metrics import CONFIDENCE_TOLERANCE, CONFIDENT, scored
-from gatedepth.dataset import Dataset
 from gatedepth.depth_confidence import SIGNAL_ROWS, DepthConfidence, cells, shrunk_table
 from gatedepth.depth_refine import DEPTH_REFINE
-from gatedepth.gates import default_gates
-from gatedepth.metrics import REAL_BORDER_PX, REAL_CLIP, SIM_CLIP, evaluation_mask
+from gatedepth.metrics import REAL_CLIP, SIM_CLIP
 from gatedepth.model_runtime import REALTIME_MODEL, ModelDecoder
 from gatedepth.visualize import colorize_depth, confidence_picture, error_map, gray10, write_png
 
-from .depth_refine import REAL_ROOT, runtime_frames
+from .depth_refine import REAL_ROOT, lidar_frames, runtime_frames
 
 TOLERANCE = CONFIDENCE_TOLERANCE  # the fused decoder's: one meaning of the ring's confidence plane
 WINDOW_PX = 5
@@ -114,23 +112,15 @@ def real_frames(dec: ModelDecoder, conf: DepthConfidence, root: Path = REAL_ROOT
                 ) -> dict:
     """The table on every real frame with lidar, the paper's protocol (150 px border, 3-80 m)."""
     table = conf.table.reshape(len(SIGNAL_ROWS), -1)
-    gates, out = default_gates(), {}
-    for frame_root in sorted(p for p in root.iterdir() if p.is_dir()):
-        ds = Dataset(frame_root)
-        for fid in ds.ids():
-            gt = ds.read_lidar(fid)
-            if gt is None:
-                continue
-            slices = ds.read_slices(fid)
-            depth = dec.decode(slices, ds.read_ambient(fid), gates)[0]
-            mask = evaluation_mask(gt.shape, REAL_BORDER_PX)
-            tally = Tally(table.size)
-            tally.add(depth, slices, gt, REAL_CLIP, mask)
-            out[fid] = tally.report(table)
-            if docs is not None:
-                lidar = np.where(mask & (gt >= REAL_CLIP[0]), gt, 0.0)
-                write_png(docs / f"depth_confidence_{fid}.png",
-                          picture(slices, depth, conf.confidence(depth, slices), lidar))
+    out = {}
+    for fid, slices, depth, gt, mask in lidar_frames(dec, root):
+        tally = Tally(table.size)
+        tally.add(depth, slices, gt, REAL_CLIP, mask)
+        out[fid] = tally.report(table)
+        if docs is not None:
+            lidar = np.where(mask & (gt >= REAL_CLIP[0]), gt, 0.0)
+            write_png(docs / f"depth_confidence_{fid}.png",
+                      picture(slices, depth, conf.confidence(depth, slices), lidar))
     return out
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -95,31 +96,39 @@ def rounded(m: dict) -> dict:
     return {k: round(float(m[k]), 4) for k in METRICS}
 
 
-def real_frames(dec: ModelDecoder, refiner: DepthRefiner, root: Path = REAL_ROOT,
-                docs: Path | None = None) -> dict[str, dict]:
-    """The paper's real-data protocol, before and after, on every real frame with lidar: overall and
-    per band. Reported only."""
-    gates, out = default_gates(), {}
+def lidar_frames(dec: ModelDecoder, root: Path = REAL_ROOT
+                 ) -> Iterator[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """(id, slices, ``dec``'s depth, lidar, the paper's evaluation mask) of every real frame with
+    lidar under ``root``."""
+    gates = default_gates()
     for frame_root in sorted(p for p in root.iterdir() if p.is_dir()):
         ds = Dataset(frame_root)
         for fid in ds.ids():
             gt = ds.read_lidar(fid)
             if gt is None:
                 continue
-            slices, ambient = ds.read_slices(fid), ds.read_ambient(fid)
-            mask = evaluation_mask(gt.shape, REAL_BORDER_PX)
-            before = dec.decode(slices, ambient, gates)[0]
-            after = refiner.refine(before, slices)
-            for name, d in (("without", before), ("with", after)):
-                m = compute_metrics(d, gt, mask, REAL_CLIP)
-                bands = banded_metrics(d, gt, mask, REAL_CLIP, REAL_BANDS_M, slices)
-                out.setdefault(fid, {})[name] = {**rounded(m),  # bands without lidar points left out
-                                                 "bands_delta1": {b: round(float(v["delta1"]), 2)
-                                                                  for b, v in bands.items()
-                                                                  if math.isfinite(v["delta1"])}}
-            if docs is not None:
-                lidar = np.where(mask, gt, 0.0)
-                write_png(docs / f"depth_refine_{fid}.png", picture(slices, before, after, lidar))
+            slices = ds.read_slices(fid)
+            depth = dec.decode(slices, ds.read_ambient(fid), gates)[0]
+            yield fid, slices, depth, gt, evaluation_mask(gt.shape, REAL_BORDER_PX)
+
+
+def real_frames(dec: ModelDecoder, refiner: DepthRefiner, root: Path = REAL_ROOT,
+                docs: Path | None = None) -> dict[str, dict]:
+    """The paper's real-data protocol, before and after, on every real frame with lidar: overall and
+    per band. Reported only."""
+    out: dict[str, dict] = {}
+    for fid, slices, before, gt, mask in lidar_frames(dec, root):
+        after = refiner.refine(before, slices)
+        for name, d in (("without", before), ("with", after)):
+            m = compute_metrics(d, gt, mask, REAL_CLIP)
+            bands = banded_metrics(d, gt, mask, REAL_CLIP, REAL_BANDS_M, slices)
+            out.setdefault(fid, {})[name] = {**rounded(m),  # bands without lidar points left out
+                                             "bands_delta1": {b: round(float(v["delta1"]), 2)
+                                                              for b, v in bands.items()
+                                                              if math.isfinite(v["delta1"])}}
+        if docs is not None:
+            lidar = np.where(mask, gt, 0.0)
+            write_png(docs / f"depth_refine_{fid}.png", picture(slices, before, after, lidar))
     return out
 
 

@@ -4,11 +4,23 @@ sha256 (the INT8 models, the range prior)."""
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 
 def card_path_for(path: Path) -> Path:
     return Path(path).with_suffix(".json")
+
+
+def read_card(path: Path, what: str, error: type[Exception]) -> object:
+    """A JSON card's content; ``error`` naming the file where it is missing or not JSON (``what``
+    names the card in that message, e.g. "depth refinement card")."""
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError as exc:
+        raise error(f"{path}: missing") from exc
+    except (OSError, ValueError) as exc:
+        raise error(f"{path}: cannot read the {what} ({exc})") from exc
 
 
 def sha256_of(data: bytes) -> str:

@@ -21,13 +21,13 @@ without the prior; there the table is only an approximation.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from gatedepth import MODELS_DIR
+from gatedepth.card_file import read_card
 from gatedepth.range_prior import unlit
 
 DEPTH_CONFIDENCE = MODELS_DIR / "depth_confidence.json"
@@ -69,10 +69,13 @@ def edge_bins(depth: np.ndarray, window_px: int, edges_log: np.ndarray) -> np.nd
     return out
 
 
-def cells(depth: np.ndarray, slices: np.ndarray, window_px: int, edges_log: np.ndarray) -> np.ndarray:
-    """(H, W) uint8: each pixel's table cell, row (laser signal or not) x (len(edges_log) + 1) + edge bin."""
+def cells(depth: np.ndarray, slices: np.ndarray, window_px: int, edges_log: np.ndarray,
+          no_signal: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) uint8: each pixel's table cell, row (laser signal or not) x (len(edges_log) + 1) + edge
+    bin. ``no_signal``: :func:`unlit` of the slices where the caller has it already."""
     out = edge_bins(depth, window_px, edges_log)
-    np.add(out, np.uint8(len(edges_log) + 1), out=out, where=unlit(slices))  # row 1: no laser signal
+    row1 = unlit(slices) if no_signal is None else no_signal  # row 1: no laser signal
+    np.add(out, np.uint8(len(edges_log) + 1), out=out, where=row1)
     return out
 
 
@@ -120,12 +123,7 @@ class DepthConfidence:
     @classmethod
     def load(cls, path: Path = DEPTH_CONFIDENCE) -> DepthConfidence:
         path = Path(path)
-        try:
-            card = json.loads(path.read_text())
-        except FileNotFoundError as exc:
-            raise DepthConfidenceError(f"{path}: missing") from exc
-        except (OSError, ValueError) as exc:
-            raise DepthConfidenceError(f"{path}: cannot read the depth confidence card ({exc})") from exc
+        card = read_card(path, "depth confidence card", DepthConfidenceError)
         if not isinstance(card, dict):
             raise DepthConfidenceError(f"{path}: not a valid depth confidence card (not an object)")
         return cls(card, path)
@@ -139,11 +137,13 @@ class DepthConfidence:
             return f"{self.path.name}: counted with another depth refinement than the decode's"
         return None
 
-    def confidence(self, depth: np.ndarray, slices: np.ndarray) -> np.ndarray:
-        """(H, W) float32 in [0, 1] for a finite, positive depth and its (3, H, W) raw slices."""
+    def confidence(self, depth: np.ndarray, slices: np.ndarray, no_signal: np.ndarray | None = None
+                   ) -> np.ndarray:
+        """(H, W) float32 in [0, 1] for a finite, positive depth and its (3, H, W) raw slices
+        (``no_signal``: :func:`unlit` of them where the caller has it already)."""
         d = np.asarray(depth)
         if d.ndim != 2 or np.shape(slices) != (3, *d.shape):
             raise DepthConfidenceError(f"depth confidence: depth {d.shape} and slices {np.shape(slices)} "
                                        "must be (H, W) and (3, H, W)")
         with np.errstate(divide="ignore", invalid="ignore"):  # a 0 (no estimate) lands in the top bin
-            return np.take(self.table, cells(d, slices, self.window_px, self.edges_log))
+            return np.take(self.table, cells(d, slices, self.window_px, self.edges_log, no_signal))

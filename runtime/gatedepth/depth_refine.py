@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import ctypes
 import errno
-import json
 import math
 import os
 from collections.abc import Sequence
@@ -33,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from gatedepth import MODELS_DIR, native
+from gatedepth.card_file import read_card
 
 DEPTH_REFINE = MODELS_DIR / "depth_refine.json"
 LIB_NAME = "libgdrefine.so"
@@ -180,12 +180,7 @@ def _load_library(path: Path) -> ctypes.CDLL:
 def load_params(path: Path = DEPTH_REFINE) -> tuple[Passes, dict]:
     """The passes (in order) and the whole card; DepthRefineError naming the file if it is missing or bad."""
     path = Path(path)
-    try:
-        card = json.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise DepthRefineError(f"{path}: missing") from exc
-    except (OSError, ValueError) as exc:
-        raise DepthRefineError(f"{path}: cannot read the depth refinement card ({exc})") from exc
+    card = read_card(path, "depth refinement card", DepthRefineError)
     try:
         passes = passes_of([RefineParams(int(p["radius"]), int(p["step"]), float(p["sigma_dn"]),
                                          float(p["flat_ratio"])) for p in card["passes"]])

@@ -31,7 +31,7 @@ from gatedepth.gated_input import (
     read_tables,
 )
 from gatedepth.gates import GateConfig
-from gatedepth.range_prior import RANGE_PRIOR, RangePrior, RangePriorError
+from gatedepth.range_prior import RANGE_PRIOR, RangePrior, RangePriorError, unlit
 
 FULL_SCALE_DN = 1023.0
 PAPER_MODEL = MODELS_DIR / "gated2depth_paper_int8.onnx"
@@ -420,6 +420,13 @@ class ModelDecoder:
     def decode(self, slices: np.ndarray, ambient: np.ndarray | None,
                gates: GateConfig) -> tuple[np.ndarray, np.ndarray]:
         """Depth (H,W) float32 metres and validity (H,W) bool; GateMismatchError if not bound to ``gates``."""
+        depth, valid, _ = self._decode(slices, ambient, gates, False)
+        return depth, valid
+
+    def _decode(self, slices: np.ndarray, ambient: np.ndarray | None, gates: GateConfig,
+                for_confidence: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """:meth:`decode`, and the pixels without laser signal where the range prior or (with
+        ``for_confidence``) the confidence needs them: computed once for both."""
         self.check(gates)
         h, w = np.asarray(slices).shape[1:]
         out = self.network_depth(slices, ambient)
@@ -427,21 +434,23 @@ class ModelDecoder:
         np.clip(depth, self.card.min_depth_m, self.card.max_depth_m, out=depth)  # the output is ours
         valid = np.isfinite(depth)
         if not valid.all():  # a broken answer stays visible as such: prior and refinement shape finite depth
-            return np.where(valid, depth, np.float32(0.0)), valid
+            return np.where(valid, depth, np.float32(0.0)), valid, None
+        prior_applies = self.range_prior is not None and self.range_prior.applies_to((h, w))
+        no_signal = unlit(slices) if prior_applies or for_confidence else None
         if self.range_prior is not None:
-            depth = self.range_prior.apply(depth, slices)
+            depth = self.range_prior.apply(depth, slices, no_signal)
         if self.refiner is not None:
             depth = self.refiner.refine(depth, slices)
-        return depth, valid
+        return depth, valid, no_signal
 
     def decode_with_confidence(self, slices: np.ndarray, ambient: np.ndarray | None, gates: GateConfig
                                ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """:meth:`decode` and the per-pixel confidence (float32 in [0, 1], 0 where there is no
         estimate), or None without a confidence card for this decode (``confidence_note``)."""
-        depth, valid = self.decode(slices, ambient, gates)
+        depth, valid, no_signal = self._decode(slices, ambient, gates, self.confidence is not None)
         if self.confidence is None:
             return depth, valid, None
-        conf = self.confidence.confidence(depth, slices)
+        conf = self.confidence.confidence(depth, slices, no_signal)
         if not valid.all():
             conf[~valid] = 0.0
         return depth, valid, conf

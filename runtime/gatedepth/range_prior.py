@@ -141,9 +141,10 @@ class RangePrior:
                                np.repeat(np.repeat(self.hi, c, axis=0), c, axis=1))
         return self._full[key]
 
-    def apply(self, depth: np.ndarray, slices: np.ndarray) -> np.ndarray:
+    def apply(self, depth: np.ndarray, slices: np.ndarray, no_signal: np.ndarray | None = None) -> np.ndarray:
         """``depth`` with every pixel without laser signal clipped into its position's range; the
-        same array unchanged for frames of another size."""
+        same array unchanged for frames of another size. ``no_signal``: :func:`unlit` of the slices
+        where the caller has it already."""
         if not self.applies_to(depth.shape):
             return depth
         shape = np.asarray(slices).shape
@@ -151,5 +152,7 @@ class RangePrior:
             raise RangePriorError(f"range prior: slices {shape} and depth {depth.shape} differ")
         lo, hi = self.bounds()
         out = np.clip(depth, lo, hi).astype(np.float32, copy=False)
-        np.copyto(out, depth, where=~unlit(slices))  # the measurement's pixels keep the network's answer
+        if no_signal is None:
+            no_signal = unlit(slices)
+        np.copyto(out, depth, where=~no_signal)  # the measurement's pixels keep the network's answer
         return out
