@@ -4,6 +4,8 @@
     gated_passive_10bit/<id>.png         the ambient exposure (laser off), optional
     depth_compressed/<id>.npz            dense depth (simulated), key arr_0, float metres, 0 = none
     depth_hdl64_gated_compressed/<id>.npz  sparse lidar depth, key arr_0, 0 = no point
+    confidence/<id>.npz                  the decoder's per-pixel confidence of depth_compressed,
+                                         key arr_0, float 0..1 (recordings decoded by a model)
     splits/{train,val,test}_{day,night}.txt  one id per line
     simulation.json                      the simulator's record (fingerprint, seed, gates); simulated only
 
@@ -27,6 +29,7 @@ SLICE_DIRS = ("gated0_10bit", "gated1_10bit", "gated2_10bit")
 AMBIENT_DIR = "gated_passive_10bit"
 DENSE_DIR = "depth_compressed"
 LIDAR_DIR = "depth_hdl64_gated_compressed"
+CONFIDENCE_DIR = "confidence"
 SPLITS_DIR = "splits"
 SIMULATION_META = "simulation.json"
 SPLIT_NAMES = tuple(f"{s}_{t}" for s in ("train", "val", "test") for t in ("day", "night"))
@@ -67,8 +70,9 @@ class DatasetWriter:
         self.root = Path(root)
 
     def write_sample(self, sample_id: str, exposures: np.ndarray, dense_depth: np.ndarray | None = None,
-                     lidar_depth: np.ndarray | None = None) -> None:
-        """``exposures``: uint16 (4, H, W) slices 0..2 then ambient, or (3, H, W) without ambient."""
+                     lidar_depth: np.ndarray | None = None, confidence: np.ndarray | None = None) -> None:
+        """``exposures``: uint16 (4, H, W) slices 0..2 then ambient, or (3, H, W) without ambient;
+        ``confidence``: the decoder's (H, W) confidence in 0..1 of ``dense_depth``."""
         if "/" in sample_id or not sample_id or sample_id.startswith("."):
             raise ValueError(f"bad sample id {sample_id!r}")
         if exposures.ndim != 3 or exposures.shape[0] not in (3, 4):
@@ -79,10 +83,16 @@ class DatasetWriter:
         if exposures.shape[0] == 4:
             files.append((self.root / AMBIENT_DIR / f"{sample_id}.png",
                           _png_bytes(exposures[3], f"{sample_id} {AMBIENT_DIR}")))
-        for d, depth in ((DENSE_DIR, dense_depth), (LIDAR_DIR, lidar_depth)):
+        if confidence is not None:
+            if dense_depth is None:
+                raise ValueError(f"{sample_id}: a confidence needs the depth it describes")
+            c = np.asarray(confidence)
+            if not (np.isfinite(c).all() and (c >= 0).all() and (c <= 1).all()):
+                raise ValueError(f"{sample_id} {CONFIDENCE_DIR}: must be finite and within 0..1")
+        for d, depth in ((DENSE_DIR, dense_depth), (LIDAR_DIR, lidar_depth), (CONFIDENCE_DIR, confidence)):
             if depth is not None:
                 if depth.shape != exposures.shape[1:]:
-                    raise ValueError(f"{sample_id} {d}: depth {depth.shape} != image {exposures.shape[1:]}")
+                    raise ValueError(f"{sample_id} {d}: {depth.shape} != image {exposures.shape[1:]}")
                 files.append((self.root / d / f"{sample_id}.npz", _npz_bytes(depth)))
         for path, data in files:
             _atomic_write(path, data)
@@ -231,6 +241,16 @@ class Dataset:
 
     def read_lidar(self, sample_id: str) -> np.ndarray | None:
         return self._depth(LIDAR_DIR, sample_id)
+
+    def read_confidence(self, sample_id: str) -> np.ndarray | None:
+        """The decoder's confidence of the sample's dense depth (0..1), or None where none was stored."""
+        path = self.root / CONFIDENCE_DIR / f"{sample_id}.npz"
+        if not path.exists():
+            return None
+        conf = read_depth_npz(path, self.shape, prediction=True)
+        if not (np.isfinite(conf).all() and conf.min(initial=0.0) >= 0.0 and conf.max(initial=0.0) <= 1.0):
+            raise DatasetError(f"{path}: confidence must be finite and within 0..1")
+        return conf
 
     def split_path(self, path_or_name: str | Path) -> Path:
         p = Path(path_or_name)

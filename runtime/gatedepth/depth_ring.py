@@ -43,7 +43,8 @@ FALLBACK_LAYOUT: dict[str, int] = {
     "GD_DSLOT_OFF_CONFIG_ID": 76, "GD_DSLOT_OFF_FALLBACK": 80, "GD_DSLOT_OFF_FLAGS": 84,
     "GD_DSLOT_OFF_VALID_PIXELS": 88, "GD_DSLOT_OFF_RESERVED0": 92, "GD_DSLOT_OFF_DEPTH": 4096,
     "GD_DSLOT_OFF_CONF": 3690496, "GD_DEPTH_FLAG_SYNCED": 1, "GD_DEPTH_FLAG_LASER_ON": 2,
-    "GD_DEPTH_FLAG_CONFIDENCE": 4, "GD_DEPTH_CONF_NONE": 0, "GD_DEPTH_CONF_UNKNOWN": 255,
+    "GD_DEPTH_FLAG_CONFIDENCE": 4, "GD_DEPTH_FLAG_CAMERA_ERROR": 8, "GD_DEPTH_CONF_NONE": 0,
+    "GD_DEPTH_CONF_UNKNOWN": 255,
     "GD_DEPTH_CONF_SCALE": 253,
 }
 DEFAULT_NAME = "/gatedepth-depth"
@@ -100,7 +101,7 @@ class DepthMeta:
     model_id: int
     config_id: int
     fallback: int = 0  # DepthStatus.Fallback of the DBC (GD_DEPTH_FALLBACK_*)
-    flags: int = 0  # GD_DEPTH_FLAG_SYNCED | GD_DEPTH_FLAG_LASER_ON (CONFIDENCE is set by the writer)
+    flags: int = 0  # GD_DEPTH_FLAG_SYNCED | _LASER_ON | _CAMERA_ERROR (CONFIDENCE is set by the writer)
 
 
 @dataclass

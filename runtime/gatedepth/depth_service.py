@@ -10,7 +10,10 @@ One implementation for the ECU (``gatedepth serve``) and the HIL rig's depth run
    INT8 model bound to them, else least squares with a warning);
 3. publish depth (0 where there is no estimate), the confidence plane when the decoder gives one
    (a decoder may implement ``decode_with_confidence(slices, ambient, gates) -> (depth, valid,
-   confidence in [0, 1])``), times, model id and fallback reason in the depth ring;
+   confidence in [0, 1])``), times, model id and fallback reason in the depth ring. A set gatedd
+   flags with a camera error (an exposure failed; its image is blank, frame_ring.h) is not decoded:
+   its depth frame holds no estimate and GD_DEPTH_FLAG_CAMERA_ERROR, so that no reader takes depth
+   read from a blank image for a measurement;
 4. count it in :class:`gatedepth.depth_stats.DepthStats` (what DepthStatus reports on CAN).
 
 With ``lanes`` > 1, :meth:`DepthService.run` decodes that many frame sets at once, one per thread,
@@ -40,6 +43,7 @@ from gatedepth.gates import GateConfig
 from gatedepth.ring import FrameSet, L, RingError, RingReader
 
 FALLBACK_CODE = dbc.choices("DepthStatus", "Fallback")  # the depth ring carries the DBC's codes
+NOT_DECODED = "none"  # Decoded.decoder of a frame set with a camera error: published without an estimate
 
 
 def shipped_model() -> Path | None:
@@ -73,7 +77,7 @@ class Decoded:
 
     fs: FrameSet
     gates: GateConfig
-    decoder: str  # "model" | "lsq"
+    decoder: str  # "model" | "lsq" | NOT_DECODED (camera error: no estimate)
     fallback: str  # none | no_model | gate_mismatch
     depth: np.ndarray  # (H, W) float32 metres, 0 = no estimate
     valid: np.ndarray  # (H, W) bool
@@ -121,6 +125,14 @@ class _Read:
     t_read: float
 
 
+def _decode_read(r: _Read) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`decode` of a frame set read from the ring; no estimate at all where it has a camera error."""
+    if r.name == NOT_DECODED:
+        shape = r.fs.images.shape[1:]
+        return np.zeros(shape, np.float32), np.zeros(shape, bool), None
+    return decode(r.decoder, r.fs.images, r.gates)
+
+
 class DepthService:
     def __init__(self, reader: RingReader, chooser: DecoderChooser, writer: DepthRingWriter | None = None,
                  stats: DepthStats | None = None, poll_s: float = 0.002, lanes: int = 1) -> None:
@@ -152,6 +164,8 @@ class DepthService:
         name, dec = self.chooser.choose(gates)
         fallback = ("none" if name == "model"
                     else "no_model" if self.chooser.model is None else "gate_mismatch")
+        if fs.camera_error:
+            name, fallback = NOT_DECODED, "none"
         return _Read(fs, gates, name, dec, fallback, skipped, read_ns, t_read - t0, t_read)
 
     def _publish(self, r: _Read, depth: np.ndarray, valid: np.ndarray, conf: np.ndarray | None,
@@ -160,7 +174,8 @@ class DepthService:
         depth_seq = 0
         if self.writer is not None:
             flags = ((D["GD_DEPTH_FLAG_SYNCED"] if fs.synced else 0)
-                     | (D["GD_DEPTH_FLAG_LASER_ON"] if fs.laser_on else 0))
+                     | (D["GD_DEPTH_FLAG_LASER_ON"] if fs.laser_on else 0)
+                     | (D["GD_DEPTH_FLAG_CAMERA_ERROR"] if fs.camera_error else 0))
             meta = DepthMeta(frame_set_seq=fs.seq, frame_session=fs.session,
                              vehicle_time_ns=fs.vehicle_time_ns, exposure_mono_ns=int(fs.exposure_mono_ns[0]),
                              last_exposure_mono_ns=int(fs.exposure_mono_ns[-1]), read_mono_ns=r.read_mono_ns,
@@ -181,7 +196,7 @@ class DepthService:
         r = self._read(self._buf, timeout_s)
         if r is None:
             return None
-        depth, valid, conf = decode(r.decoder, r.fs.images, r.gates)
+        depth, valid, conf = _decode_read(r)
         done_ns = time.monotonic_ns()
         return self._publish(r, depth, valid, conf, done_ns, time.perf_counter() - r.t_read)
 
@@ -215,7 +230,7 @@ class DepthService:
         def lane(r: _Read, ticket: int, buf: np.ndarray) -> None:
             out: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
             try:
-                out = decode(r.decoder, r.fs.images, r.gates)
+                out = _decode_read(r)
             except BaseException as exc:  # reported by run(); the lanes after it must not wait forever
                 failed.append(exc)
             done_ns, decode_s = time.monotonic_ns(), time.perf_counter() - r.t_read

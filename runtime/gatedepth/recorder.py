@@ -7,9 +7,10 @@ saw (published while it was busy) are counted as dropped too, so
 ``recorded + dropped == frame sets published while recording``.
 
 Per sample: ``gated{0,1,2}_10bit/``, ``gated_passive_10bit/`` (ambient), optionally the decoded
-depth in ``depth_compressed/`` (--decode) and RGB in ``rgb_left_8bit/``; ``frames.jsonl`` holds
-each sample's frame-set number, vehicle time, sync flag and configuration id; ``can.log`` the
-CAN traffic in candump format; ``splits/all.txt`` the ids.
+depth in ``depth_compressed/`` with the decoder's confidence in ``confidence/`` where it gives one
+(--decode) and RGB in ``rgb_left_8bit/``; ``frames.jsonl`` holds each sample's frame-set number,
+vehicle time, sync flag, configuration id and decoder; ``can.log`` the CAN traffic in candump
+format; ``splits/all.txt`` the ids.
 """
 
 from __future__ import annotations
@@ -31,6 +32,15 @@ from gatedepth.rgb import RGB_DIR, RgbCamera
 from gatedepth.ringview import FrameSetCopy, RingView
 
 
+@dataclass(frozen=True)
+class DecodedDepth:
+    """What a recording stores of one frame set's decode."""
+
+    depth: np.ndarray  # float32 (H, W) metres, 0 = no estimate
+    confidence: np.ndarray | None  # float32 (H, W) in 0..1, None where the decoder gives none
+    decoder: str  # "model", "lsq" or depth_service.NOT_DECODED (camera error: no estimate)
+
+
 @dataclass
 class RecordStats:
     recorded: int = 0
@@ -50,7 +60,7 @@ class RecordStats:
 
 def record(view: RingView, out: Path, seconds: float,
            can_frames: Callable[[], list[can.Message]] | None = None, rgb: RgbCamera | None = None,
-           decoder: Callable[[FrameSetCopy], np.ndarray] | None = None, queue_size: int = 4,
+           decoder: Callable[[FrameSetCopy], DecodedDepth] | None = None, queue_size: int = 4,
            progress: Callable[[RecordStats], None] | None = None) -> RecordStats:
     out.mkdir(parents=True, exist_ok=True)
     writer = DatasetWriter(out)
@@ -68,12 +78,15 @@ def record(view: RingView, out: Path, seconds: float,
             fs, rgb_frame = item
             sid = f"{fs.meta.session & 0xFFFFFFFF:08x}_{fs.meta.seq:08d}"
             try:
-                depth = decoder(fs) if decoder is not None else None
-                writer.write_sample(sid, fs.images, dense_depth=depth)
+                dec = decoder(fs) if decoder is not None else None
+                writer.write_sample(sid, fs.images, dense_depth=None if dec is None else dec.depth,
+                                    confidence=None if dec is None else dec.confidence)
                 rec = {"id": sid, "seq": fs.meta.seq, "session": fs.meta.session,
                        "vehicle_time_ns": fs.meta.vehicle_time_ns, "mono_time_ns": fs.meta.mono_time_ns,
                        "synced": bool(fs.meta.flags & 1), "flags": fs.meta.flags,
                        "config_id": fs.meta.config_id, "gates": fs.meta.gates, "host_ns": fs.read_host_ns}
+                if dec is not None:
+                    rec["decoder"] = dec.decoder
                 if rgb_frame is not None:
                     import cv2
 

@@ -18,6 +18,7 @@ from gatedepth.can import dbc
 from gatedepth.can.candump import read_log
 from gatedepth.dataset import Dataset
 from gatedepth.decoders import LsqDecoder
+from gatedepth.depth_service import NOT_DECODED
 from gatedepth.gates import GateConfig, SliceGate, default_gates
 from gatedepth.metrics import compute_metrics
 from gatedepth.model_runtime import ModelDecoder
@@ -42,6 +43,7 @@ from helpers import (
 pytestmark = pytest.mark.hil
 
 FLAG_SYNCED, FLAG_LASER_ON = L["GD_FRAME_FLAG_SYNCED"], L["GD_FRAME_FLAG_LASER_ON"]
+FLAG_CAMERA_ERROR = L["GD_FRAME_FLAG_CAMERA_ERROR"]
 _STATES, _SYNC = dbc.choices("GatedStatus", "State"), dbc.choices("GatedStatus", "SyncState")
 STATE_STANDBY, STATE_RUNNING, STATE_FAULT = _STATES["standby"], _STATES["running"], _STATES["fault"]
 SYNC_SYNCED, SYNC_LOST = _SYNC["synced"], _SYNC["lost"]
@@ -66,6 +68,12 @@ NEW_GATES = GateConfig(slices=(SliceGate(142, 259, 101, 500), SliceGate(387, 460
 
 def model_path() -> object:
     return shipped_model()
+
+
+def decoded_by(rec: dict, decoder: str) -> str:
+    """The decoder the depth runtime must have named for a result: ``decoder``, or none at all for a
+    frame set gatedd flagged with a camera error (an exposure served too late and blanked)."""
+    return NOT_DECODED if rec["flags"] & FLAG_CAMERA_ERROR else decoder
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +145,6 @@ def test_1_steady_run_every_frame_set_in_order_depth_and_vehicle_time(rig: Rig, 
 
     # The runtime decodes the newest, counts what it skipped, never uses a torn read.
     res = runtime.wait_results(20, 120)
-    res = [r for r in res if r["seq"] <= seqs[-1]]
     got = [r["seq"] for r in res]
     assert got == sorted(set(got)), "runtime went backwards or repeated a frame set"
     for prev, cur in zip(res, res[1:], strict=False):
@@ -145,6 +152,12 @@ def test_1_steady_run_every_frame_set_in_order_depth_and_vehicle_time(rig: Rig, 
     skipped = sum(r["skipped"] for r in res[1:])
     print(f"runtime: {len(res)} decoded, {skipped} skipped, {res[-1]['torn_total']} torn reads discarded, "
           f"decode {np.median([r['decode_s'] for r in res]) * 1e3:.0f} ms median")
+    # A set gatedd flags with a camera error (an exposure the camera served too late, blanked) is
+    # published without an estimate, never decoded from its blank image.
+    blank = [r for r in res if r["flags"] & FLAG_CAMERA_ERROR]
+    print(f"runtime: {len(blank)} frame sets with a camera error, published without an estimate")
+    assert all(r["decoder"] == NOT_DECODED and r["valid_share"] == 0.0 for r in blank)
+    res = [r for r in res if not r["flags"] & FLAG_CAMERA_ERROR]
     for r in res:
         want = expected_digest(rig, rig.camera.served[r["seq"]])
         assert r["digest"] == want, f"torn or wrong images in frame set {r['seq']}"
@@ -227,7 +240,7 @@ def test_2_configure_gate_delays_over_can_takes_effect_at_a_boundary(rig: Rig, r
     first_new = min(e[5] for e in log if e[1] == first and e[2] == 0)
     assert last_old < prog < first_new, trace
     assert rig.camera.served[first - 1].gates == gates_key(default_gates())
-    assert not any(s.mixed for s in rig.camera.served.values())
+    assert not any(s.mixed for s in list(rig.camera.served.values()))  # the camera thread adds to it
     # The slices really changed: the delays shift every profile by 4.5 m. Measured offline on the
     # drive's pixels with laser signal (~6 % of them at night): 8.7-9.0 DN mean |difference| with
     # the same noise draws, 3.3 DN between two noise draws of the same gates.
@@ -240,11 +253,11 @@ def test_2_configure_gate_delays_over_can_takes_effect_at_a_boundary(rig: Rig, r
     assert np.abs(fs_new[:3].astype(np.int32) - old3)[:, lit].mean() > 6.0
     # The runtime saw the new id; there is no model for these gates -> least squares + warning.
     res = runtime.wait_results(1, 60, lambda rec: rec["config_id"] == 42)
-    assert all(rec["decoder"] == "lsq" for rec in res)
+    assert all(rec["decoder"] == decoded_by(rec, "lsq") for rec in res)
     assert "config id 42" in runtime.stderr() and "least squares" in runtime.stderr()
     old = [rec for rec in runtime.results() if rec["config_id"] == 1]
     want_old = "model" if model_path() is not None else "lsq"
-    assert old and all(rec["decoder"] == want_old for rec in old)
+    assert old and all(rec["decoder"] == decoded_by(rec, want_old) for rec in old)
     wait_status(rig, lambda st: st["ConfigId"] == 42, 5)
 
 

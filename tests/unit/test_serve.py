@@ -18,61 +18,24 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from gatedepth import HW_DIR, REPO_ROOT
+from gatedepth import REPO_ROOT
 from gatedepth.can import depth_status
 from gatedepth.cli import main
 from gatedepth.decoders import LsqDecoder
 from gatedepth.depth_ring import D, DepthRingReader, encode_confidence
-from gatedepth.depth_service import FALLBACK_CODE, Decoded, DepthService, shipped_model
+from gatedepth.depth_service import FALLBACK_CODE, NOT_DECODED, Decoded, DepthService, shipped_model
 from gatedepth.gates import GateConfig, default_gates
-from gatedepth.ring import RingError, RingReader
-from gatedepth_rig.fake_camera import FakeCamera
+from gatedepth.ring import RingReader
+from host_gatedd import Gatedd, build_host_firmware, camera_images
 from repackaged_models import nan_output_model
 
-GATEDD = REPO_ROOT / "build" / "firmware" / "x86_64" / "gatedd"
 CHECK = REPO_ROOT / "build" / "firmware" / "x86_64" / "tests" / "depth_ring_check"
 OTHER_GATES = ["--set", "gates.config_id=42", "--set", "gates.slice0=120 259 101 500"]
 
 
 @pytest.fixture(scope="module")
 def built() -> None:
-    if shutil.which("gcc") is None:
-        pytest.skip("no C compiler")
-    for target in ("firmware", "ring-tools"):
-        subprocess.run(["make", "--no-print-directory", "-s", target], cwd=REPO_ROOT, check=True,
-                       stdout=subprocess.DEVNULL)
-
-
-class Gatedd:
-    """gatedd --autorun in host mode, its sim camera answered by FakeCamera (image k of set n = 4n+k)."""
-
-    def __init__(self, tmp: Path, *extra: str) -> None:
-        self.cam = FakeCamera(tmp)
-        self.ring = tmp / "ring"
-        self.proc = subprocess.Popen(
-            [str(GATEDD), "-c", str(HW_DIR / "ecu" / "gatedd.conf"), "--can", "none", "--gpio", "none",
-             "--ring", str(self.ring), *self.cam.args(), "--autorun", "--vehicle-speed", "30", *extra],
-            stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 10
-        while True:
-            assert self.proc.poll() is None, self.proc.stderr.read() if self.proc.stderr else ""
-            assert time.monotonic() < deadline, "gatedd wrote no ring header"
-            try:
-                RingReader(self.ring).close()
-                break
-            except RingError:
-                time.sleep(0.02)
-
-    def stop(self) -> None:
-        self.cam.stop.set()  # the camera first: a reply to a gatedd that has gone would fail
-        self.cam.thread.join(timeout=5)
-        self.proc.terminate()
-        self.proc.communicate(timeout=10)
-        self.cam.close()
-
-
-def camera_images(frame_set_seq: int) -> np.ndarray:
-    return np.stack([np.full((720, 1280), (frame_set_seq * 4 + k) % 1024, np.uint16) for k in range(4)])
+    build_host_firmware()
 
 
 def c_latest(path: Path) -> dict[str, str]:
@@ -335,6 +298,47 @@ def test_a_decoders_confidence_goes_into_the_ring(built, tmp_path):
         code = 1 + np.rint((s1 % 254).astype(np.float32) / 253.0 * 253).astype(np.uint8)
         np.testing.assert_array_equal(f.confidence, np.where(valid & (s0 > 0), code, 0))
     reader.close()
+
+
+class NeverDecoder(ConfidentDecoder):
+    """A stand-in model that must not be asked: every call fails the test."""
+
+    def decode_with_confidence(self, slices: np.ndarray, ambient: np.ndarray | None,
+                               gates: GateConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise AssertionError("a frame set with a camera error must not be decoded")
+
+
+def test_a_frame_set_with_a_camera_error_is_published_without_an_estimate(built, tmp_path):
+    """gatedd blanks an exposure the camera did not deliver in time and flags the set: its depth frame
+    must say so and hold no estimate, not depth read from a blank image (nor a confidence)."""
+    from gatedepth.decoders import DecoderChooser
+    from gatedepth.depth_ring import DepthRingWriter
+
+    g = Gatedd(tmp_path)
+    reader = RingReader(g.ring)
+    try:
+        g.cam.stalled.set()  # EXPOSE goes unanswered: each exposure times out
+        deadline = time.monotonic() + 10
+        while (fs := reader.latest()) is None or not fs.camera_error:
+            assert time.monotonic() < deadline, "gatedd published no frame set with a camera error"
+            time.sleep(0.05)
+        service = DepthService(reader, DecoderChooser(NeverDecoder()), DepthRingWriter(tmp_path / "dring"))
+        r = service.step(timeout_s=5.0)
+    finally:
+        g.cam.stalled.clear()
+        g.stop()
+        reader.close()
+    assert r is not None and r.fs.camera_error and r.decoder == NOT_DECODED
+    assert r.confidence is None and not r.valid.any()
+    with DepthRingReader(tmp_path / "dring") as dr:
+        f = dr.latest()
+        assert f is not None and f.meta.frame_set_seq == r.fs.seq
+        assert f.meta.flags & D["GD_DEPTH_FLAG_CAMERA_ERROR"] and not f.has_confidence
+        assert not f.meta.flags & D["GD_DEPTH_FLAG_LASER_ON"]  # the stall interlock turned it off
+        assert not f.depth.any() and not f.confidence.any() and f.valid_pixels == 0
+    c = c_latest(tmp_path / "dring")  # the C reader sees the flag and the empty planes
+    assert int(c["flags"]) & 0x8 and int(c["valid_pixels"]) == 0
+    assert c["depth_sha256"] == hashlib.sha256(bytes(D["GD_DRING_DEPTH_SIZE"])).hexdigest()
 
 
 class UnevenDecoder:

@@ -99,6 +99,9 @@
 #define GD_DEPTH_FLAG_SYNCED 0x1u     /* vehicle time valid (copied from the frame set) */
 #define GD_DEPTH_FLAG_LASER_ON 0x2u   /* the laser fired for the gated slices (copied) */
 #define GD_DEPTH_FLAG_CONFIDENCE 0x4u /* the confidence plane holds the decoder's confidence */
+/* the frame set has GD_FRAME_FLAG_CAMERA_ERROR (a blank image): not decoded, depth 0 and confidence
+ * NONE at every pixel */
+#define GD_DEPTH_FLAG_CAMERA_ERROR 0x8u
 
 /* Confidence values (see above). */
 #define GD_DEPTH_CONF_NONE 0u

@@ -17,9 +17,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gatedepth.cli import CommandError
 from gatedepth.commands.outputs import check_output_folder, write_error
+
+if TYPE_CHECKING:
+    from gatedepth.recorder import DecodedDepth
+    from gatedepth.ringview import FrameSetCopy
 
 
 @dataclass(frozen=True)
@@ -37,7 +42,13 @@ def register_recording(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="dataset folder (created)")
     p.add_argument("--seconds", type=float, default=10.0, help="how long to record")
     p.add_argument("--rgb", action="store_true", help="also record RGB from a Luxonis OAK camera (depthai)")
-    p.add_argument("--decode", action="store_true", help="also store the decoded depth (least squares/model)")
+    p.add_argument("--decode", nargs="?", const="model", choices=("model", "lsq"), default=None,
+                   help="also store the decoded depth in depth_compressed/ and the decoder's confidence in "
+                        "confidence/ where it gives one: model (the default: the depth service's decode, "
+                        "least squares where the model's gates do not match) or lsq")
+    p.add_argument("--model", type=Path, default=None,
+                   help="INT8 ONNX model with its .json card for --decode model (default: the shipped "
+                        "real-time model)")
     p.add_argument("--queue", type=int, default=4, help="frame sets buffered for the writer before dropping")
 
 
@@ -57,8 +68,48 @@ def check_recording(args: argparse.Namespace) -> Path:
         raise CommandError(f"--seconds must be a number > 0, got {args.seconds}")
     if args.queue < 1:
         raise CommandError(f"--queue must be >= 1, got {args.queue}")
+    if args.model is not None:
+        if args.decode != "model":
+            raise CommandError("--model goes with --decode model")
+        if not args.model.is_file():
+            raise CommandError(f"--model {args.model}: no such file")
     check_output_folder(args.out, "--out")
     return args.out.resolve()
+
+
+def depth_decoder(method: str | None, model: Path | None) -> Callable[[FrameSetCopy], DecodedDepth] | None:
+    """What ``--decode`` stores per frame set: the depth service's decode for "model" (the model where
+    its gate binding holds, least squares with a warning elsewhere, the confidence where the model
+    has its card), least squares alone for "lsq"; as the service, no estimate for a set with a
+    camera error (a blank image). None without --decode."""
+    if method is None:
+        return None
+    import numpy as np
+
+    from gatedepth.decoders import DecoderChooser, LsqDecoder
+    from gatedepth.depth_service import NOT_DECODED, decode, shipped_model
+    from gatedepth.gates import GateConfig
+    from gatedepth.recorder import DecodedDepth
+    from gatedepth.ring import L
+
+    if method == "lsq":
+        chooser = DecoderChooser(None, "--decode lsq", LsqDecoder())
+    else:
+        chooser = DecoderChooser.for_model_file(model if model is not None else shipped_model())
+        card = getattr(chooser.model, "card", None)
+        what = (f"model {card.name}, confidence: {chooser.model.confidence_note}"  # type: ignore[union-attr]
+                if card is not None else f"least squares ({chooser.why_no_model})")
+        print(f"record: --decode model: {what}", file=sys.stderr, flush=True)
+
+    def decoder(fs: FrameSetCopy) -> DecodedDepth:
+        if fs.meta.flags & L["GD_FRAME_FLAG_CAMERA_ERROR"]:
+            return DecodedDepth(np.zeros(fs.images.shape[1:], np.float32), None, NOT_DECODED)
+        g = GateConfig.from_ring_fields(fs.meta.gates, fs.meta.config_id)
+        name, dec = ("lsq", chooser.lsq) if method == "lsq" else chooser.choose(g)
+        depth, _, conf = decode(dec, fs.images, g)
+        return DecodedDepth(depth, conf, name)
+
+    return decoder
 
 
 def record_from(args: argparse.Namespace, out: Path,
@@ -66,21 +117,11 @@ def record_from(args: argparse.Namespace, out: Path,
     """Record ``args.seconds`` from the ring ``attach`` opens into ``out`` (checked by
     :func:`check_recording`). ``attach`` registers its own clean-up on the stack; it runs after the
     recording, before the RGB camera closes. Writes ``record.json`` and prints a one-line summary."""
-    from gatedepth.decoders import LsqDecoder
-    from gatedepth.gates import GateConfig
     from gatedepth.recorder import record
     from gatedepth.rgb import RgbUnavailable, open_rgb
     from gatedepth.ringview import RingView
 
-    decoder = None
-    if args.decode:
-        lsq = LsqDecoder()
-
-        def decoder(fs: object) -> object:
-            g = GateConfig.from_ring_fields(fs.meta.gates, fs.meta.config_id)  # type: ignore[attr-defined]
-            depth, valid = lsq.decode(fs.images[:3], fs.images[3], g)  # type: ignore[attr-defined]
-            return depth * valid
-
+    decoder = depth_decoder(args.decode, args.model)
     with contextlib.ExitStack() as stack:
         rgb = None
         if args.rgb:
