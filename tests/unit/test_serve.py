@@ -444,3 +444,21 @@ def test_the_depth_refinement_is_on_unless_turned_off(capsys):
     off = serve._chooser(parser.parse_args(["--refine", "off"]), 1)
     assert off.model is not None and off.model.refiner is None
     assert "depth refinement: not used" in capsys.readouterr().err
+
+
+def test_the_confidence_is_on_unless_turned_off(capsys):
+    import argparse
+
+    from gatedepth.commands import serve
+
+    parser = argparse.ArgumentParser()
+    serve.register(parser)
+    on = serve._chooser(parser.parse_args([]), 1)
+    assert on.model is not None and on.model.confidence is not None
+    assert "serve: confidence: depth_confidence.json" in capsys.readouterr().err
+    off = serve._chooser(parser.parse_args(["--confidence", "off"]), 1)
+    assert off.model is not None and off.model.confidence is None and off.model.refiner is not None
+    assert "serve: confidence: not used" in capsys.readouterr().err
+    images = camera_images(5)
+    depth, valid, conf = off.model.decode_with_confidence(images[:3], images[3], default_gates())
+    assert conf is None and valid.all()  # the depth service then stores "unknown" (GD_DEPTH_CONF_UNKNOWN)

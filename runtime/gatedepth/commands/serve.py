@@ -61,6 +61,10 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="on: move the network's depth edges onto the slices' edges "
                              "(gatedepth.depth_refine, the shipped parameters); off: the network's depth "
                              "with its range prior only, faster (default on)")
+    parser.add_argument("--confidence", choices=("on", "off"), default="on",
+                        help="on: the model's per-pixel confidence in the depth ring's confidence plane "
+                             "(gatedepth.depth_confidence, about 17 ms a frame); off: the plane reads "
+                             "\"unknown\" (default on)")
     parser.add_argument("--can-interface", default="none",
                         help="python-can interface for DepthStatus (socketcan, slcan, virtual, ...; "
                              "none = no CAN)")
@@ -135,6 +139,7 @@ def _chooser(args: argparse.Namespace, threads: int) -> DecoderChooser:
     chooser = DecoderChooser.for_model_file(
         model, threads, fast_graph="deferred" if args.graph == "fast" else "off",
         **({} if args.refine == "on" else {"refine": None}),
+        **({} if args.confidence == "on" else {"confidence": None}),
         on_fast_graph=lambda note: print(f"serve: decoder graph: {note}", file=sys.stderr, flush=True))
     if chooser.model is None and args.require_model:
         raise CommandError(f"cannot load the INT8 model ({chooser.why_no_model})")
