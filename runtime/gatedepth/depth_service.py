@@ -13,7 +13,8 @@ One implementation for the ECU (``gatedepth serve``) and the HIL rig's depth run
    confidence in [0, 1])``), times, model id and fallback reason in the depth ring. A set gatedd
    flags with a camera error (an exposure failed; its image is blank, frame_ring.h) is not decoded:
    its depth frame holds no estimate and GD_DEPTH_FLAG_CAMERA_ERROR, so that no reader takes depth
-   read from a blank image for a measurement;
+   read from a blank image for a measurement. A set taken with the laser off for a gated slice is
+   decoded, without GD_DEPTH_FLAG_LASER_ON and with the confidence "unknown" (:func:`described`);
 4. count it in :class:`gatedepth.depth_stats.DepthStats` (what DepthStatus reports on CAN).
 
 With ``lanes`` > 1, :meth:`DepthService.run` decodes that many frame sets at once, one per thread,
@@ -125,12 +126,22 @@ class _Read:
     t_read: float
 
 
+def described(flags: int, confidence: np.ndarray | None) -> np.ndarray | None:
+    """The decoder's confidence where it describes a frame set with these GD_FRAME_FLAG_*, else None
+    ("unknown"). The confidence was measured on frame sets whose gated slices all saw the laser;
+    without it (an interlock: standstill, a stall, a fault) the network answers from position and
+    ambient light alone, far worse than it says: on the simulated test split delta1 69-71 % against
+    96 %, and 15 % of the pixels within 5 % where its mean confidence is 33 %."""
+    return confidence if flags & L["GD_FRAME_FLAG_LASER_ON"] else None
+
+
 def _decode_read(r: _Read) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """:func:`decode` of a frame set read from the ring; no estimate at all where it has a camera error."""
     if r.name == NOT_DECODED:
         shape = r.fs.images.shape[1:]
         return np.zeros(shape, np.float32), np.zeros(shape, bool), None
-    return decode(r.decoder, r.fs.images, r.gates)
+    depth, valid, conf = decode(r.decoder, r.fs.images, r.gates)
+    return depth, valid, described(r.fs.flags, conf)
 
 
 class DepthService:

@@ -174,8 +174,9 @@ def test_1_steady_run_every_frame_set_in_order_depth_and_vehicle_time(rig: Rig, 
         maes.append(m["mae"])
     print(f"depth MAE ({decoder}) per saved frame set [m]: {np.round(maes, 2).tolist()} (limit {limit:.1f})")
     assert maes and float(np.mean(maes)) < limit
-    # The chain adds nothing: the same decoder on the camera's own images gives the same depth.
-    r = next(r for r in res if r.get("saved"))
+    # The chain adds nothing: the same decoder on the camera's own images gives the same depth (and,
+    # the laser on, the same confidence; without it the confidence is "unknown", not saved).
+    r = next(r for r in res if r.get("saved") and r["flags"] & FLAG_LASER_ON)
     s = rig.camera.served[r["seq"]]
     _, fs = rig.source.frame_set(s.gates, s.scene)
     imgs = np.stack([fs[k] if s.laser[k] else fs[3] for k in range(3)] + [fs[3]])
@@ -190,6 +191,7 @@ def test_1_steady_run_every_frame_set_in_order_depth_and_vehicle_time(rig: Rig, 
         assert conf is not None and r.get("confidence_saved")
         saved = np.load(rig.work / "runtime" / "confidence" / f"{r['session']}-{r['seq']}.npy")
         assert np.allclose(saved.astype(np.float32), conf, atol=1e-3)
+    assert not any(r.get("confidence_saved") for r in res if not r["flags"] & FLAG_LASER_ON)
 
 
 def test_1_steady_run_vehicle_time_within_bound_of_true_time(rig: Rig, ring: RingAuditor) -> None:

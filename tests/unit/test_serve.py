@@ -341,6 +341,32 @@ def test_a_frame_set_with_a_camera_error_is_published_without_an_estimate(built,
     assert c["depth_sha256"] == hashlib.sha256(bytes(D["GD_DRING_DEPTH_SIZE"])).hexdigest()
 
 
+def test_a_frame_set_taken_with_the_laser_off_has_no_confidence(built, tmp_path):
+    """At standstill the interlock keeps the laser off: the decoder still answers, but its confidence,
+    measured on frame sets lit by the laser, does not describe this one: the plane reads "unknown"."""
+    from gatedepth.decoders import DecoderChooser
+    from gatedepth.depth_ring import DepthRingWriter
+
+    g = Gatedd(tmp_path, "--vehicle-speed", "0")
+    reader = RingReader(g.ring)
+    try:
+        dring = DepthRingWriter(tmp_path / "dring")
+        r = DepthService(reader, DecoderChooser(ConfidentDecoder()), dring).step(timeout_s=5.0)
+    finally:
+        g.stop()
+        reader.close()
+    assert r is not None and not r.fs.laser_on and not r.fs.camera_error and r.decoder == "model"
+    assert r.confidence is None
+    with DepthRingReader(tmp_path / "dring") as dr:
+        f = dr.latest()
+        assert f is not None and f.meta.frame_set_seq == r.fs.seq and not f.has_confidence
+        assert not f.meta.flags & (D["GD_DEPTH_FLAG_LASER_ON"] | D["GD_DEPTH_FLAG_CAMERA_ERROR"])
+        s0 = r.fs.images[0]
+        valid = (s0 % 5 != 0) & (s0 > 0)
+        np.testing.assert_array_equal(f.depth, np.where(valid, s0.astype(np.float32) / 10.0, 0.0))
+        np.testing.assert_array_equal(f.confidence, np.where(valid, D["GD_DEPTH_CONF_UNKNOWN"], 0))
+
+
 class UnevenDecoder:
     """Least squares that takes 150 ms on odd frame sets and none on even ones: with two lanes the
     even set read after an odd one is done first and must wait its turn to be published."""

@@ -97,7 +97,9 @@
 
 /* Depth-frame flags. */
 #define GD_DEPTH_FLAG_SYNCED 0x1u     /* vehicle time valid (copied from the frame set) */
-#define GD_DEPTH_FLAG_LASER_ON 0x2u   /* the laser fired for the gated slices (copied) */
+/* the laser fired for every gated slice (copied); clear: depth from position and ambient light alone,
+ * confidence "unknown" */
+#define GD_DEPTH_FLAG_LASER_ON 0x2u
 #define GD_DEPTH_FLAG_CONFIDENCE 0x4u /* the confidence plane holds the decoder's confidence */
 /* the frame set has GD_FRAME_FLAG_CAMERA_ERROR (a blank image): not decoded, depth 0 and confidence
  * NONE at every pixel */

@@ -81,13 +81,14 @@ def depth_decoder(method: str | None, model: Path | None) -> Callable[[FrameSetC
     """What ``--decode`` stores per frame set: the depth service's decode for "model" (the model where
     its gate binding holds, least squares with a warning elsewhere, the confidence where the model
     has its card), least squares alone for "lsq"; as the service, no estimate for a set with a
-    camera error (a blank image). None without --decode."""
+    camera error (a blank image), no confidence for one taken with the laser off. None without
+    --decode."""
     if method is None:
         return None
     import numpy as np
 
     from gatedepth.decoders import DecoderChooser, LsqDecoder
-    from gatedepth.depth_service import NOT_DECODED, decode, shipped_model
+    from gatedepth.depth_service import NOT_DECODED, decode, described, shipped_model
     from gatedepth.gates import GateConfig
     from gatedepth.recorder import DecodedDepth
     from gatedepth.ring import L
@@ -107,7 +108,7 @@ def depth_decoder(method: str | None, model: Path | None) -> Callable[[FrameSetC
         g = GateConfig.from_ring_fields(fs.meta.gates, fs.meta.config_id)
         name, dec = ("lsq", chooser.lsq) if method == "lsq" else chooser.choose(g)
         depth, _, conf = decode(dec, fs.images, g)
-        return DecodedDepth(depth, conf, name)
+        return DecodedDepth(depth, described(fs.meta.flags, conf), name)
 
     return decoder
 
