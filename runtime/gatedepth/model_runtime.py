@@ -15,6 +15,7 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -119,6 +120,24 @@ class ModelCard:
             raise ModelIntegrityError(f"{path}: model card missing") from exc
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ModelIntegrityError(f"{path}: not a valid model card ({exc!r})") from exc
+
+
+T = TypeVar("T")
+
+
+def load_beside(path: Path | str, load: Callable[[Path], T], error: type[Exception],
+                missing: str) -> tuple[T | None, str]:
+    """A file that shapes the model's decode (range prior, refinement card, confidence card):
+    (what ``load`` reads, "") where it is there; (None, "PATH: missing, ``missing``") where it is
+    not, so that the decode goes on without it; ModelIntegrityError where ``load`` refuses it
+    (``error``): a damaged file is never taken for a missing one."""
+    path = Path(path)
+    if not path.exists():
+        return None, f"{path}: missing, {missing}"
+    try:
+        return load(path), ""
+    except error as exc:
+        raise ModelIntegrityError(str(exc)) from exc
 
 
 def check_frame_sets(dark_levels: tuple[float, ...],
@@ -303,12 +322,10 @@ class ModelDecoder:
         if prior is None:
             return None, "not used"
         if not isinstance(prior, RangePrior):
-            if not Path(prior).exists():
-                return None, f"{prior}: missing, the network's answer alone"
-            try:
-                prior = RangePrior.load(Path(prior))
-            except RangePriorError as exc:
-                raise ModelIntegrityError(str(exc)) from exc
+            loaded, note = load_beside(prior, RangePrior.load, RangePriorError, "the network's answer alone")
+            if loaded is None:
+                return None, note
+            prior = loaded
         calib = prior.card.get("calibration_id")
         if calib is not None and calib != self.card.calibration_id:
             return None, (f"built for calibration {calib}, the model is bound to {self.card.calibration_id}: "
@@ -320,11 +337,13 @@ class ModelDecoder:
                  ) -> tuple[DepthRefiner | None, str]:
         if refine is None:
             return None, "not used"
+        if isinstance(refine, (str, os.PathLike)):
+            passes, note = load_beside(refine, lambda p: load_params(p)[0], DepthRefineError,
+                                       "the depth is not refined")
+            if passes is None:
+                return None, note
+            refine = passes
         try:
-            if isinstance(refine, (str, os.PathLike)):
-                if not Path(refine).exists():
-                    return None, f"{refine}: missing, the depth is not refined"
-                refine, _ = load_params(Path(refine))
             refiner = DepthRefiner(refine, threads=threads)
         except DepthRefineError as exc:
             raise ModelIntegrityError(str(exc)) from exc
@@ -333,12 +352,9 @@ class ModelDecoder:
     def _confidence(self, path: Path | None) -> tuple[DepthConfidence | None, str]:
         if path is None:
             return None, "not used"
-        if not Path(path).exists():
-            return None, f"{path}: missing, no confidence"
-        try:
-            conf = DepthConfidence.load(Path(path))
-        except DepthConfidenceError as exc:
-            raise ModelIntegrityError(str(exc)) from exc
+        conf, note = load_beside(path, DepthConfidence.load, DepthConfidenceError, "no confidence")
+        if conf is None:
+            return None, note
         passes = [p.as_dict() for p in self.refiner.passes] if self.refiner is not None else []
         why = conf.binding_mismatch(self.card.sha256, passes)
         if why is not None:
