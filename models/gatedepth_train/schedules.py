@@ -12,9 +12,11 @@ SCHEDULES: dict[str, dict[str, dict]] = {
         # (below the beam cut-off, beyond the last gate) are decided by image position, which a
         # network only learns when its crop borders are the image's borders. One torch thread per
         # model, both models at once on the 2 cores.
-        "paper": {"arch": "paper", "width": 32, "crop": (720, 192), "batch": 2, "steps": (800, 500, 120),
-                  "minutes": (95.0, 5.0), "lr": 4e-4, "disc_width": 16,
-                  "p_drop_ambient": 0.5},
+        # The paper U-Net (~3.3 s per step at 720x192, batch 2, one thread) gets the embedded default's
+        # data recipe (ambient dropped, laser dimmed on half the frames) and no stage 3.
+        "paper": {"arch": "paper", "width": 32, "crop": (720, 192), "batch": 2, "steps": (1000, 500, 0),
+                  "minutes": (85.0, 0.0), "lr": 4e-4, "disc_width": 16,
+                  "p_drop_ambient": 0.5, "p_dim_laser": 0.5},
         # Stage 3 (self-supervised re-rendering on real frames) made both networks worse on the
         # real frames and the simulated split, so the short schedule skips it (steps 0). Laser
         # dimming on half the frames: real streets return almost no laser light from most near
@@ -33,7 +35,8 @@ SCHEDULES: dict[str, dict[str, dict]] = {
     # The steps are a ceiling that the cap ends first; the steps done go into the card.
     "gpu": {
         "paper": {"arch": "paper", "width": 32, "crop": (720, 640), "batch": 8, "steps": (40000, 20000, 0),
-                  "minutes": (5.5, 0.0), "lr": 2e-4, "disc_width": 64, "p_drop_ambient": 0.5, "workers": 6},
+                  "minutes": (5.5, 0.0), "lr": 2e-4, "disc_width": 64, "p_drop_ambient": 0.5,
+                  "p_dim_laser": 0.5, "workers": 6},
         "realtime": {"arch": "realtime", "width": 24, "crop": (720, 640), "batch": 16,
                      "steps": (40000, 20000, 0), "minutes": (5.5, 0.0), "lr": 4e-4, "disc_width": 64,
                      "p_drop_ambient": 0.5, "p_dim_laser": 0.5, "workers": 6},
