@@ -34,7 +34,8 @@ MIN_PIXELS = 2000
 
 def collect(model: Path, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(truth, network depth, gradient) of every pixel with ground truth, over ``frames`` frames."""
-    dec, gates = ModelDecoder(model), default_gates()
+    # as the fused decoder runs it: range prior, no refinement
+    dec, gates = ModelDecoder(model, refine=None), default_gates()
     truth, pred, grad = [], [], []
     for k in tqdm(range(frames), desc="prior width", unit="frame"):
         drive = Drive(DRIVE_SEED0 + k, night=k % 2 == 1, randomize=True)

@@ -51,9 +51,10 @@ def least_squares_for(profiles: Profiles, r_min: float = 3.0, r_max: float = 150
 
 
 class LsqDecoder:
-    """Paper baseline: ambient and dark subtracted, per-pixel fit, validity max - min >= 55.
-    Without an ambient exposure the ambient level is fitted as an offset common to the slices
-    (``ambient_offset=False``: taken as zero, as the paper's baseline does)."""
+    """Paper baseline: ambient and dark subtracted, per-pixel fit, validity max - min >= 55 and no
+    exposure at or above the sensor's saturation level. Without an ambient exposure the ambient
+    level is fitted as an offset common to the slices (``ambient_offset=False``: taken as zero, as
+    the paper's baseline does)."""
 
     def __init__(self, sensor: SensorModel | None = None, r_min: float = 3.0, r_max: float = 150.0,
                  profiles: Profiles | None = None, ambient_offset: bool = True) -> None:
@@ -72,7 +73,8 @@ class LsqDecoder:
             raise ValueError(f"slices must be (3, H, W), got {slices.shape}")
         dark = self.sensor.dark()
         return self.solver(gates).fit(slices, dark[:3], ambient, ambient_dark=float(dark[3]),
-                                      ambient_offset=self.ambient_offset)
+                                      ambient_offset=self.ambient_offset,
+                                      saturation_dn=self.sensor.saturation_dn)
 
 
 def _import_decoder(method: str, module_name: str, class_name: str, **kw: object) -> Decoder:

@@ -10,8 +10,8 @@ minimises over range r and laser return alpha (NIR albedo times the sensor's alb
   own dark level); C(r) the calibrated profiles (least squares' 2 mm range table).
 * Sigma: the Poisson-Gaussian noise of :mod:`gatedepth.noise` at each measured value. The ambient
   exposure's noise is subtracted from all three slices alike, so Sigma = diag(v) + v_amb 1 1^T,
-  inverted in closed form (Sherman-Morrison). A saturated slice only says "at least full scale" and
-  gets no weight.
+  inverted in closed form (Sherman-Morrison). A saturated slice (at or above the sensor's saturation
+  level) only says "at least that much" and gets no weight.
 * Without an ambient exposure (the Gated2Depth dataset layout) the ambient light is still in the
   slices, the same level in each with the calibrated gates: it becomes a third unknown, an offset
   common to the slices, fitted with alpha (the same algebra with v_amb -> infinity), as least
@@ -258,7 +258,7 @@ class FusedSolver:
                 idx: np.ndarray) -> _Pixels:
         s = self.sensor
         dark = s.dark().astype(np.float32)
-        full = float(s.full_scale)
+        full = float(s.saturation_dn)
         amb_dn = None
         if amb is not None:
             amb_dn = amb[idx].astype(np.float32) - dark[3]

@@ -21,8 +21,11 @@ polish on the centred profiles. Three slices, three unknowns: the fit is exact, 
 reject a pixel by its residual; on the real day frame it removes the ambient's bias (least squares
 read 30-50 m as 0.7x the lidar distance with the ambient assumed zero).
 
-Non-illuminated pixels (max - min over the slices < 55) and pixels whose best fit needs a negative
-albedo are marked invalid.
+Non-illuminated pixels (max - min over the slices < 55), pixels whose best fit needs a negative
+albedo and, given the sensor's saturation level, saturated pixels (a slice or the ambient exposure
+at or above it: the clipped value biases the ratio the range comes from; on the simulated test split
+least squares scored delta1 42 % by day and 89 % by night on them, against 99 % elsewhere) are
+marked invalid.
 """
 
 from __future__ import annotations
@@ -266,15 +269,22 @@ class LeastSquares:
         return self._solver.refine(z0, z1, z2, r, self.iterations)
 
     def fit(self, slices: np.ndarray, dark: np.ndarray, ambient: np.ndarray | None = None,
-            ambient_dark: float = 0.0, ambient_offset: bool = True) -> tuple[np.ndarray, np.ndarray]:
+            ambient_dark: float = 0.0, ambient_offset: bool = True,
+            saturation_dn: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Depth (float32, 0 = none) and validity (bool) for raw slices (3, H, W) uint16.
 
         Without ``ambient`` the ambient level is fitted as a common offset, unless
-        ``ambient_offset`` is False (then it is taken as zero)."""
+        ``ambient_offset`` is False (then it is taken as zero). With ``saturation_dn``, a pixel with
+        a slice or the ambient exposure at or above it is saturated and left unanswered."""
         shape = slices.shape[1:]
         raw = slices.reshape(3, -1)
-        spread = raw.max(axis=0).astype(np.int32) - raw.min(axis=0)
+        top = raw.max(axis=0)
+        spread = top.astype(np.int32) - raw.min(axis=0)
         valid = spread >= VALID_MIN_SPREAD
+        if saturation_dn is not None:
+            valid &= top < saturation_dn
+            if ambient is not None:
+                valid &= ambient.reshape(-1) < saturation_dn
         sel = np.flatnonzero(valid)
         offset = np.asarray(dark, dtype=np.float32)[:3]
         amb = None

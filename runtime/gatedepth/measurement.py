@@ -30,6 +30,10 @@ class SensorModel:
     read_noise_dn: float = 0.2
     albedo_scale: float = 2.0  # the released model: slice = 2 * albedo * C(r) + dark
     full_scale: int = 1023
+    # At or above this a pixel is saturated. The real frames' saturated pixels pile up at about
+    # 1015 DN (each pixel's full well differs), not at the 10-bit full scale: of the night frame's
+    # slice values at or above 1000 DN, 97.5 % are below 1023.
+    saturation_dn: int = 1000
 
     def dark(self) -> np.ndarray:
         return np.asarray(self.dark_levels, dtype=np.float64)

@@ -19,27 +19,29 @@ class PriorWidth:
         sigma_net = max(sqrt((relative(r) r)^2 + (edge_px |grad r|)^2), floor_m)
 
     with relative(r) interpolated linearly between ``knots_m`` / ``relative``. The defaults were
-    measured for the shipped real-time INT8 network on 16 simulated 1280x720 frames (day and night,
-    13 M pixels) of drives used neither for its training nor for the tests, as 1.4826 x the
-    median absolute relative error (the sigma of a Gaussian core):
-    * relative(r): 30 % at 3 m (below 6 m too few pixels to measure; worse still there),
-      18 % at 6-10 m, 2.4-3.4 % at 10-40 m, 5.6 % at 40-80 m, 8.6 % at 80-110 m,
-      10-11 % at 110-145 m, 18 % above. It is held at 5 % or more: the simulator is not the real
-      camera, and on real frames the network is far worse than on simulated ones.
-    * ``edge_px`` 1.3: the error grows with the gradient (median 3.0 / 4.4 / 6.7 / 17 % at
-      |grad r| / r < 2 / 2-5 / 5-10 / 10-30 % per pixel), as if depth edges were placed to 1.3 px
+    measured for the shipped real-time INT8 network as the fused decoder runs it (range prior, no
+    refinement) on 32 simulated 1280x720 frames (day and night, half of them without the ambient
+    exposure, 27 M pixels) of drives used neither for its training nor for the tests
+    (``python -m gatedepth_train.prior_width``), as 1.4826 x the median absolute relative error
+    (the sigma of a Gaussian core), at the centre of each depth bin:
+    * relative(r): 11 % at 6-10 m, 7.9 % at 10-20 m, 7.4 % at 20-40 m, 7.3 % at 40-80 m, 10 % at
+      80-110 m, 16 % at 110-145 m, 44 % at 145-200 m (the network stops at 150 m); 30 % at 3 m
+      (below 6 m too few pixels to measure). The simulator is not the real camera: on real frames
+      the network is worse still.
+    * ``edge_px`` 1.45: the error grows with the gradient (median 5.3 / 6.1 / 7.7 / 26 % at
+      |grad r| / r < 2 / 2-5 / 5-10 / 10-30 % per pixel), as if depth edges were placed to 1.45 px
       (the network predicts 4x4 cells at a quarter of the resolution).
-    * ``dof`` 4: the errors are heavy-tailed (90th percentile 2.5-5x the median); a Student-t
-      prior's pull fades with distance, so a clear measurement overrules a wrong network instead of
-      being dragged towards it.
+    * ``dof`` 2: the errors are heavy-tailed (90th percentile 2.5-6.1x the median at 6-80 m; a
+      Student-t of 2 degrees of freedom has 3.6x, of 4 2.9x); its pull fades with distance, so a
+      clear measurement overrules a wrong network instead of being dragged towards it.
     * ``floor_m``: the range table's resolution and the profiles' accuracy near 3 m.
     """
 
-    knots_m: tuple[float, ...] = (3.0, 8.0, 12.0, 60.0, 100.0, 130.0, 150.0)
-    relative: tuple[float, ...] = (0.30, 0.18, 0.05, 0.05, 0.09, 0.11, 0.18)
-    edge_px: float = 1.3
+    knots_m: tuple[float, ...] = (3.0, 8.0, 15.0, 30.0, 60.0, 95.0, 127.5, 172.5)
+    relative: tuple[float, ...] = (0.30, 0.11, 0.079, 0.074, 0.073, 0.10, 0.16, 0.44)
+    edge_px: float = 1.45
     floor_m: float = 0.25
-    dof: float = 4.0
+    dof: float = 2.0
 
     def __post_init__(self) -> None:
         if len(self.knots_m) != len(self.relative) or not self.knots_m:

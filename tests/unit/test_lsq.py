@@ -157,3 +157,48 @@ def test_offset_free_fit_lands_on_the_brute_force_optimum():
     assert (np.abs(mine - ref) < 0.5).mean() > 0.95
     lit = alpha > 0
     assert np.median(offset[lit]) == pytest.approx(90.0, abs=5.0)  # the ambient it took out
+
+
+def test_saturated_pixels_are_left_unanswered_where_the_clipped_fit_reads_them_wrong():
+    p, s = load_default_profiles(), default_sensor()
+    r, albedo, _ = _ramp_scene(p, n=600, peak_dn=900)
+    z = render_exposures(r[None], albedo * 2.5, 0.0, p, s, None)  # the brightest slice clips at 1023
+    saturated = (z[:3, 0] >= s.saturation_dn).any(axis=0)
+    assert saturated.mean() > 0.3 and (~saturated).any()
+    depth, valid = LsqDecoder().decode(z[:3], z[3], default_gates())
+    assert not valid[0, saturated].any() and (depth[0, saturated] == 0).all()
+    assert valid[0, ~saturated & (r < 100)].all()
+    # What the rule keeps out: a fit of the clipped values is metres off on many of these pixels.
+    dark = s.dark()
+    clipped, answered = least_squares_for(p).fit(z[:3], dark[:3], z[3], float(dark[3]))
+    off = np.abs(clipped[0] - r) > 0.05 * r
+    assert answered[0, saturated].all() and off[saturated].mean() > 0.3
+
+
+def test_a_slice_or_ambient_near_full_scale_counts_as_saturated():
+    s = default_sensor()
+    # A real pixel's full well ends below 1023: a slice at 1012 DN is saturated, at 990 it is not.
+    slices = np.array([[[1012, 990]], [[600, 600]], [[120, 120]]], np.uint16)
+    amb = np.array([[100, 100]], np.uint16)
+    _, valid = LsqDecoder().decode(slices, amb, default_gates())
+    assert valid.tolist() == [[False, True]]
+    # An ambient exposure at full scale: the ambient level under the slices is not known.
+    amb = np.array([[100, s.saturation_dn]], np.uint16)
+    _, valid = LsqDecoder().decode(slices, amb, default_gates())
+    assert valid.tolist() == [[False, False]]
+
+
+def test_the_real_cameras_saturated_pixels_lie_at_or_above_the_sensors_saturation_level():
+    from gatedepth.dataset import Dataset
+    from real_frames import REAL_DAY, REAL_DAY_ID, REAL_NIGHT, REAL_NIGHT_ID
+
+    s = default_sensor()
+    for root, sample in ((REAL_NIGHT, REAL_NIGHT_ID), (REAL_DAY, REAL_DAY_ID)):
+        values = Dataset(root).read_slices(sample).ravel()
+        counts = np.bincount(values, minlength=1024)
+        below = counts[s.saturation_dn - 50:s.saturation_dn].mean()  # per DN, just below the level
+        pile = counts[s.saturation_dn:s.full_scale + 1]
+        # The saturated pile-up starts at the level (ten times the density just below it) ...
+        assert pile.mean() > 10 * below, root.name
+        # ... and most of it is below the 10-bit full scale, where a test at 1023 would miss it.
+        assert pile[-1] < 0.5 * pile.sum(), root.name
