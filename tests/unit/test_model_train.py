@@ -282,12 +282,16 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
 
     monkeypatch.setattr(make_model, "sh", fake_sh)
     monkeypatch.setattr(make_model.os, "cpu_count", lambda: 2)
+    # The short schedule runs no stage 3 (its steps are 0); a schedule with stage-3 steps runs it.
+    assert make_model.SCHEDULES["short"]["realtime"]["steps"][2] == 0
+    paper = make_model.SCHEDULES["short"]["paper"]
+    with_stage3 = {**paper, "steps": (*paper["steps"][:2], 120)}
+    monkeypatch.setitem(make_model.SCHEDULES["short"], "paper", with_stage3)
     both = ["--work", str(work), "--steps", "train", "--variants", "paper,realtime"]
     assert make_model.main(both) == 0
     names = [c[0] for c in calls]
     assert names[0] == "simulate"  # the stale dataset was replaced before any training
     assert "realtime" in names  # and the run trained on it was trained again
-    # The short schedule runs no stage 3 for the real-time network (its steps are 0).
     assert sorted(names[1:]) == ["paper", "paper_stage3", "realtime"]
     assert names.index("paper") < names.index("paper_stage3")  # stage 3 starts from stages 1+2
     assert peak[0] == 2  # both variants at once on 2 cores
