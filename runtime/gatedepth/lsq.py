@@ -24,7 +24,7 @@ read 30-50 m as 0.7x the lidar distance with the ambient assumed zero).
 Non-illuminated pixels (max - min over the slices < 55), pixels whose best fit needs a negative
 albedo and, given the sensor's saturation level, saturated pixels (a slice or the ambient exposure
 at or above it: the clipped value biases the ratio the range comes from; on the simulated test split
-least squares scored delta1 42 % by day and 89 % by night on them, against 99 % elsewhere) are
+least squares scored delta1 46 % by day and 91 % by night on them, against 99 % elsewhere) are
 marked invalid.
 """
 
