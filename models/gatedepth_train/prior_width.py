@@ -6,8 +6,9 @@
 
 Renders simulated 1280x720 frames (half day, half night) of drives that neither training
 (`make model` renders seeds from its own stream) nor the tests use, runs the network as the
-runtime does, and reports per depth bin 1.4826 x the median absolute relative error (the sigma of a
-Gaussian core), the growth of the error with the depth gradient (``edge_px``), and the tails.
+fused decoder does (range prior, no refinement), and reports per depth bin 1.4826 x the median
+absolute relative error (the sigma of a Gaussian core), the growth of the error with the depth
+gradient (``edge_px``), and the tails.
 Simulated frames only: real frames are never used to tune the runtime.
 """
 
