@@ -446,7 +446,8 @@ def ship(work: Path, data: Path, variants: list[str], opts: argparse.Namespace, 
                             "2x2 ConvTranspose rewritten as 1x1 Conv + DepthToSpace; the input transform "
                             "FP32 up to one quantisation at the first conv's input; output conv FP32",
             "training": {
-                "command": SCHEDULE_COMMAND[opts.schedule],
+                "command": SCHEDULE_COMMAND[opts.schedule]
+                + ("" if variants == [EMBEDDED_DEFAULT] else f", with --variants {','.join(variants)}"),
                 "schedule": opts.schedule, "schedule_text": SCHEDULE_TEXT[opts.schedule],
                 "crop": list(v["crop"]), "batch": v["batch"],
                 "steps_planned_stage1_2_3": list(v["steps"]),

@@ -19,7 +19,6 @@ from gatedepth.dataset import read_png10
 from gatedepth.gated_input import (
     FLOAT_SUM,
     INPUT_NAME,
-    QUANTISED_SUM,
     GatedInputError,
     InputTables,
     NativeInput,
@@ -130,11 +129,12 @@ def test_dark_levels_that_are_not_whole_numbers_take_the_general_path_and_agree(
 
 
 def test_each_shipped_model_is_cut_in_its_own_form_and_the_tables_are_checked_against_its_graph():
-    """The real-time network keeps its input transform in float32 up to one quantisation; the paper
-    U-Net's graph quantises the sum on the way. Tables that do not give the graph's bytes are refused."""
+    """Both shipped networks keep their input transform in float32 up to one quantisation (graphs
+    of the earlier quantiser quantise the sum on the way). Tables that do not give the graph's bytes
+    are refused."""
     cut, _ = cut_model(REALTIME_MODEL.read_bytes())
     assert cut.form == FLOAT_SUM and 0 < cut.eps < 0.01 and 0 < cut.out_scale < 0.01
-    assert cut_model(PAPER_MODEL.read_bytes())[0].form == QUANTISED_SUM
+    assert cut_model(PAPER_MODEL.read_bytes())[0].form == FLOAT_SUM
     tables = read_tables(cut)
     assert tables.level_from[0] == -np.inf and np.all(tables.level_from[1:] >= tables.level_from[:-1])
     finite = tables.level_from[np.isfinite(tables.level_from)]
