@@ -76,20 +76,28 @@ struct tally {
 	unsigned long accepted, torn, moved, bad;
 };
 
-static struct tally race(int checked, double seconds, unsigned long stop_after_bad)
+/* Races the reader against the writer for ``seconds``, and on past that (up to RACE_MAX_S) until
+ * ``want_accepted`` whole copies were read: under qemu-user on a loaded host the reader can get
+ * few turns in the first seconds. */
+#define RACE_MAX_S 30.0
+static struct tally race(int checked, double seconds, unsigned long stop_after_bad, unsigned long want_accepted)
 {
 	static struct small_ring ring; /* 128 KiB: not on the stack */
 	static uint64_t copy[SLOT_WORDS];
 	struct tally t = {0, 0, 0, 0};
 	pthread_t th;
-	uint64_t end = gd_monotime_ns() + (uint64_t)(seconds * 1e9);
+	uint64_t start = gd_monotime_ns();
+	uint64_t end = start + (uint64_t)(seconds * 1e9), end_max = start + (uint64_t)(RACE_MAX_S * 1e9);
 
 	memset(&ring, 0, sizeof(ring));
 	assert_int_equal(pthread_create(&th, NULL, small_writer, &ring), 0);
-	while (gd_monotime_ns() < end && t.bad < stop_after_bad) {
-		uint64_t n = gd_seqlock_load(&ring.last);
+	for (;;) {
+		uint64_t now = gd_monotime_ns(), n;
 		int rc;
 
+		if (t.bad >= stop_after_bad || now >= end_max || (now >= end && t.accepted >= want_accepted))
+			break;
+		n = gd_seqlock_load(&ring.last);
 		if (n == 0)
 			continue;
 		rc = checked ? gd_seqlock_read(lock_of(&ring, n), n, copy, lock_of(&ring, n), sizeof(copy))
@@ -152,7 +160,7 @@ static void test_racing_writer_never_yields_a_torn_copy(void **state)
 	struct tally t;
 
 	(void)state;
-	t = race(1, 1.5, 1);
+	t = race(1, 1.5, 1, 50);
 	print_message("checked reader: %lu whole, %lu torn discarded, %lu moved on, %lu inconsistent\n", t.accepted,
 		      t.torn, t.moved, t.bad);
 	assert_int_equal(t.bad, 0);
@@ -165,7 +173,7 @@ static void test_control_without_the_second_check_sees_torn_copies(void **state)
 	struct tally t;
 
 	(void)state;
-	t = race(0, 20.0, 5); /* stops at 5 torn copies, normally within milliseconds */
+	t = race(0, 20.0, 5, 0); /* stops at 5 torn copies, normally within milliseconds */
 	print_message("unchecked reader: %lu copies, %lu inconsistent\n", t.accepted, t.bad);
 	assert_true(t.bad >= 1);
 }
