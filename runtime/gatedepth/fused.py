@@ -258,7 +258,7 @@ class FusedSolver:
                 idx: np.ndarray) -> _Pixels:
         s = self.sensor
         dark = s.dark().astype(np.float32)
-        full = float(s.saturation_dn)
+        saturated_dn = float(s.saturation_dn)
         amb_dn = None
         if amb is not None:
             amb_dn = amb[idx].astype(np.float32) - dark[3]
@@ -268,7 +268,7 @@ class FusedSolver:
             rk = raw[k, idx]
             above = rk.astype(np.float32) - dark[k]
             u = 1.0 / expected_variance(above, s.gain, s.read_noise_dn).astype(np.float32)
-            u[rk >= full] = 0.0  # saturated: the value is only a lower bound
+            u[rk >= saturated_dn] = 0.0  # saturated: the value is only a lower bound
             zs.append(above - amb_dn if amb_dn is not None else above)
             us.append(u)
         used = (us[0] > 0).astype(np.float32) + (us[1] > 0) + (us[2] > 0)
