@@ -41,6 +41,12 @@ def sh(cmd: list[str], log: Path | None = None) -> None:
         subprocess.run(cmd, check=True, stdout=f, stderr=subprocess.STDOUT)
 
 
+def variant_threads(opts: argparse.Namespace, variant: dict) -> int:
+    """Torch threads of a variant's training process: the schedule's where it names them, else
+    ``--threads``."""
+    return int(variant.get("threads", opts.threads))
+
+
 def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: str, init: Path | None,
               data: Path) -> list[str]:
     steps = variant["steps"]
@@ -52,7 +58,8 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
            "--width", str(variant["width"]), "--stages", stages, "--steps1", str(steps[0]),
            "--steps2", str(steps[1]), "--steps3", str(steps[2]), "--crop_h", str(variant["crop"][0]),
            "--crop_w", str(variant["crop"][1]), "--batch_size", str(variant["batch"]),
-           "--seed", str(opts.seed), "--threads", str(opts.threads), "--real_path", str(opts.real)]
+           "--seed", str(opts.seed), "--threads", str(variant_threads(opts, variant)),
+           "--real_path", str(opts.real)]
     minutes = variant["minutes"][0 if stages != "3" else 1]
     if stages != "3" and opts.minutes is not None:
         minutes = opts.minutes
@@ -64,6 +71,8 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
         cmd += ["--p_dim_laser", str(variant["p_dim_laser"])]
     if variant.get("workers", 0) > 0:
         cmd += ["--workers", str(variant["workers"])]
+    if variant.get("lr_decay", "none") != "none":  # each stage's rate falls to 0 by its end
+        cmd += ["--lr_decay", variant["lr_decay"]]
     return cmd + (["--init", str(init)] if init is not None else [])
 
 
@@ -142,9 +151,12 @@ def main(argv: list[str] | None = None) -> int:
             sh([sys.executable, "-m", "gatedepth_sim", "simulate", "--out", str(data), "--frames",
                 str(opts.sim_frames), "--seed", str(opts.sim_seed), "--seq-len", str(opts.sim_seq_len),
                 "--workers", str(os.cpu_count() or 1)])
-        # Variants train side by side, one process each with ``--threads`` torch threads, as many at
-        # once as the cores allow (the shipped models: both at once, one thread each, on 2 cores).
-        parallel = max(1, min(len(variants), (os.cpu_count() or 1) // max(1, opts.threads * opts.nproc)))
+        # Variants train side by side, one process each with its torch threads, all at once if the
+        # cores hold them all, else one after the other (a 2-thread run beside a 1-thread one on 2 cores
+        # would slow both).
+        schedule = SCHEDULES[opts.schedule]
+        threads = sum(variant_threads(opts, schedule[n]) * opts.nproc for n in variants)
+        parallel = len(variants) if threads <= (os.cpu_count() or 1) else 1
         with ThreadPoolExecutor(max_workers=parallel) as pool:
             for fut in [pool.submit(train_variant, opts, name, work, data) for name in variants]:
                 fut.result()

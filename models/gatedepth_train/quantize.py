@@ -85,7 +85,10 @@ def input_transform_nodes(model: onnx.ModelProto) -> list[str]:
     return [n.name for n in nodes_for(model.graph, [first.input[0]], set())]
 
 
-def quantize_int8(fp32: Path, out: Path, reader: CalibrationDataReader) -> Path:
+def quantize_int8(fp32: Path, out: Path, reader: CalibrationDataReader, quantise_input: bool = False) -> Path:
+    """Static QDQ INT8 of ``fp32``. The input transform stays float32 up to one quantisation at the
+    first conv's input; ``quantise_input`` quantises it too, as the earlier quantiser did (a graph
+    of the runtime's quantised-sum form, kept for its tests)."""
     out = Path(out)
     pre = out.with_suffix(".pre.onnx")
     quant_pre_process(str(fp32), str(pre), skip_symbolic_shape=True)
@@ -96,7 +99,8 @@ def quantize_int8(fp32: Path, out: Path, reader: CalibrationDataReader) -> Path:
         # MinMax adds ReduceMin/ReduceMax outputs, so only scalars per frame are kept. (Its
         # CalibMaxIntermediateOutputs option drops the data in onnxruntime 1.23: not used.)
         calibrate_method=CalibrationMethod.MinMax,
-        nodes_to_exclude=output_head_nodes(pre_model) + input_transform_nodes(pre_model),
+        nodes_to_exclude=output_head_nodes(pre_model)
+        + ([] if quantise_input else input_transform_nodes(pre_model)),
     )
     pre.unlink()
     return out

@@ -12,10 +12,13 @@ SCHEDULES: dict[str, dict[str, dict]] = {
         # (below the beam cut-off, beyond the last gate) are decided by image position, which a
         # network only learns when its crop borders are the image's borders. One torch thread per
         # model, both models at once on the 2 cores.
-        # The paper U-Net (~3.3 s per step at 720x192, batch 2, one thread) gets the embedded default's
-        # data recipe (ambient dropped, laser dimmed on half the frames) and no stage 3.
-        "paper": {"arch": "paper", "width": 32, "crop": (720, 192), "batch": 2, "steps": (1000, 500, 0),
-                  "minutes": (85.0, 0.0), "lr": 4e-4, "disc_width": 16,
+        # The paper U-Net gets the embedded default's data recipe (ambient dropped, laser dimmed on
+        # half the frames) and no stage 3. 85 min on one thread (~3.3 s per step at 720x192, batch 2:
+        # 912 / 494 steps) left it far from converged (validation delta1 81 %; simulated day frames
+        # without the ambient exposure 81 % against the real-time network's 96 %), so it trains on
+        # two threads (~2.0 s per step), alone, with each stage's rate falling to 0 by a cosine.
+        "paper": {"arch": "paper", "width": 32, "crop": (720, 192), "batch": 2, "steps": (2000, 1000, 0),
+                  "minutes": (95.0, 0.0), "lr": 4e-4, "disc_width": 16, "threads": 2, "lr_decay": "cosine",
                   "p_drop_ambient": 0.5, "p_dim_laser": 0.5},
         # Stage 3 (self-supervised re-rendering on real frames) made both networks worse on the
         # real frames and the simulated split, so the short schedule skips it (steps 0). Laser

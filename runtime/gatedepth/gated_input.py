@@ -12,7 +12,8 @@ model's graph, in one of its two forms, and needs the onnx package:
   quantisation, into the first convolution's tensor. The C code repeats the float operations; only
   the log level comes from the graph, as the 256 sums where its byte steps up, found by bisection
   on the graph's own nodes and checked on every sum the camera's whole-number DN can give.
-- quantised sum (``QUANTISED_SUM``, earlier models): the sum and the ratios quantised on the way.
+- quantised sum (``QUANTISED_SUM``, earlier models; ``quantize_int8(..., quantise_input=True)`` makes one
+  for the tests): the sum and the ratios quantised on the way.
   :func:`read_tables` tabulates every later step by running the graph's own nodes on all 256
   quantised values (the log level and the ratios' divisor depend on the quantised sum alone, the
   concatenation's requantisation on one quantised value alone).

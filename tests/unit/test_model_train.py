@@ -248,6 +248,52 @@ def test_export_and_int8_round_trip_stays_close_to_fp32(tiny_data, tmp_path, arc
     assert np.abs(got8 - got32).mean() < 0.05 * spread + 0.05
 
 
+def test_a_graph_with_its_input_transform_quantised_is_cut_in_that_form_and_gives_its_depth(tiny_data,
+                                                                                              tmp_path):
+    """The earlier quantiser's form (the slice sum and ratios quantised on the way): no shipped graph
+    has it any more, so a tiny generator is quantised that way here. The runtime's C input transform,
+    with the tables read off that graph, must give the graph's depth bit for bit."""
+    import shutil
+
+    import onnxruntime as ort
+    from gatedepth import REPO_ROOT
+    from gatedepth.dataset import Dataset
+    from gatedepth.gated_input import (
+        INPUT_NAME,
+        QUANTISED_SUM,
+        NativeInput,
+        cut_model,
+        find_library,
+        read_tables,
+    )
+    from gatedepth.model_runtime import normalise
+    from gatedepth_train.export import export_onnx
+    from gatedepth_train.quantize import FrameReader, quantize_int8
+
+    if shutil.which("gcc") is None:
+        pytest.skip("no C compiler for libgdinput.so")
+    subprocess.run(["make", "--no-print-directory", "-s", "firmware"], cwd=REPO_ROOT, check=True,
+                   stdout=subprocess.DEVNULL)
+    torch.manual_seed(0)
+    fp32 = export_onnx(build_generator("realtime", 4).eval(), tmp_path / "m_fp32.onnx")
+    dark = (87.0, 70.0, 87.0, 87.0)
+    reader = FrameReader(tiny_data, Dataset(tiny_data).read_split("train_day"), dark, 16, crop=(64, 128))
+    data = quantize_int8(fp32, tmp_path / "m_int8.onnx", reader, quantise_input=True).read_bytes()
+    cut, rest = cut_model(data)
+    assert cut.form == QUANTISED_SUM
+    native = NativeInput(read_tables(cut), dark, find_library())
+    full = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
+    part = ort.InferenceSession(rest, providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(5)
+    # black to saturated, smooth and noisy, 10-bit
+    noise = rng.normal(0, 1, (4, 64, 128)) * rng.integers(1, 400, (4, 1, 1))
+    fs = np.clip(rng.integers(0, 1024, (4, 1, 1)) + noise, 0, 1023).astype(np.uint16)
+    for ambient in (fs[3], None):
+        want = full.run(None, {"slices": normalise(fs[:3], ambient, np.asarray(dark, np.float32))[None]})[0]
+        got = part.run(None, {INPUT_NAME: native(fs[:3], ambient)[None]})[0]
+        assert got.shape == want.shape and np.array_equal(got, want)
+
+
 def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(tmp_path, monkeypatch):
     from gatedepth_sim.fingerprint import simulator_fingerprint
     from gatedepth_train import make_model
@@ -259,6 +305,7 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     stale_run.mkdir(parents=True)
     (stale_run / "generator.pt").write_bytes(b"stale")
     calls: list[tuple[str, float]] = []
+    threads: dict[str, str] = {}
     running, peak = [0], [0]
 
     def fake_sh(cmd: list[str], log: Path | None = None) -> None:
@@ -278,6 +325,7 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
         run.mkdir(parents=True, exist_ok=True)
         (run / "generator.pt").write_bytes(b"")
         calls.append((run.name, float(cmd[cmd.index("--max_minutes") + 1])))
+        threads[run.name] = cmd[cmd.index("--threads") + 1]
         running[0] -= 1
 
     monkeypatch.setattr(make_model, "sh", fake_sh)
@@ -294,7 +342,10 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     assert "realtime" in names  # and the run trained on it was trained again
     assert sorted(names[1:]) == ["paper", "paper_stage3", "realtime"]
     assert names.index("paper") < names.index("paper_stage3")  # stage 3 starts from stages 1+2
-    assert peak[0] == 2  # both variants at once on 2 cores
+    # The schedule's threads per variant: the U-Net's two and the real-time network's one do not
+    # fit 2 cores together, so they train one after the other.
+    assert threads == {"paper": "2", "paper_stage3": "2", "realtime": "1"}
+    assert peak[0] == 1
     # A dataset from this simulator is kept; finished runs are skipped.
     calls.clear()
     assert make_model.main(both) == 0
@@ -303,6 +354,13 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     (work / "runs" / "realtime" / "generator.pt").unlink()
     assert make_model.main([*both, "--minutes", "42"]) == 0
     assert calls == [("realtime", 42.0)]
+    # One thread each: both at once on 2 cores.
+    monkeypatch.setitem(make_model.SCHEDULES["short"], "paper", {**with_stage3, "threads": 1})
+    for run in ("paper", "paper_stage3", "realtime"):
+        (work / "runs" / run / "generator.pt").unlink()
+    peak[0] = 0
+    assert make_model.main(both) == 0
+    assert peak[0] == 2 and threads["paper"] == "1"
 
 
 def test_ship_writes_a_model_the_runtime_loads_with_a_card_that_states_its_metrics(tiny_data, tmp_path):
