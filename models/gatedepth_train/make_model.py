@@ -16,6 +16,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -141,12 +142,18 @@ def main(argv: list[str] | None = None) -> int:
         why = stale_dataset(data, opts.sim_frames, opts.sim_seed)
         if why is not None:
             # Rendered by another simulator version: training on it teaches yesterday's camera (or
-            # with other drives than this schedule asks for). Runs trained on it go too: a finished
-            # run would otherwise be skipped and shipped.
-            print(f"{data}: {why}: re-rendering, retraining")
-            shutil.rmtree(data)
+            # with other drives than this schedule asks for). Runs trained on it go aside too: a
+            # finished run would otherwise be skipped and shipped. They took hours, so they are kept
+            # (the dataset is re-rendered from its seed).
+            recorded = str((read_simulation_meta(data) or {}).get("simulator", "unrecorded"))
+            aside = work / "stale" / f"{recorded}-{time.strftime('%Y%m%dT%H%M%S')}"
             for stale in ("runs", "export"):
-                shutil.rmtree(work / stale, ignore_errors=True)
+                if (work / stale).exists():
+                    aside.mkdir(parents=True, exist_ok=True)
+                    (work / stale).rename(aside / stale)
+            print(f"{data}: {why}: re-rendering, retraining"
+                  + (f" (the runs trained on it are kept in {aside})" if aside.exists() else ""))
+            shutil.rmtree(data)
         if read_simulation_meta(data) is None:
             sh([sys.executable, "-m", "gatedepth_sim", "simulate", "--out", str(data), "--frames",
                 str(opts.sim_frames), "--seed", str(opts.sim_seed), "--seq-len", str(opts.sim_seq_len),

@@ -301,7 +301,7 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     work = tmp_path / "work"
     (work / "sim").mkdir(parents=True)
     (work / "sim" / "simulation.json").write_text(json.dumps({"simulator": "0123456789abcdef"}))
-    stale_run = work / "runs" / "realtime"  # trained on the stale dataset: must not be kept
+    stale_run = work / "runs" / "realtime"  # trained on the stale dataset: must not be shipped
     stale_run.mkdir(parents=True)
     (stale_run / "generator.pt").write_bytes(b"stale")
     calls: list[tuple[str, float]] = []
@@ -339,6 +339,8 @@ def test_make_model_rerenders_a_stale_dataset_and_trains_variants_side_by_side(t
     assert make_model.main(both) == 0
     names = [c[0] for c in calls]
     assert names[0] == "simulate"  # the stale dataset was replaced before any training
+    kept = list((work / "stale").glob("0123456789abcdef-*/runs/realtime/generator.pt"))
+    assert len(kept) == 1 and kept[0].read_bytes() == b"stale"  # the stale run is kept aside
     assert "realtime" in names  # and the run trained on it was trained again
     assert sorted(names[1:]) == ["paper", "paper_stage3", "realtime"]
     assert names.index("paper") < names.index("paper_stage3")  # stage 3 starts from stages 1+2
