@@ -504,7 +504,8 @@ def rescore_shipped(names: list[str], opts: argparse.Namespace) -> None:
     cards; everything else in a card stays as its training run wrote it. The real frames with
     lidar: least squares, each network alone and with the shipped range prior. With the run's
     simulated dataset (``--work``/sim) also the test split and the HIL drive, network alone and
-    with the range prior, side by side (a card's own simulated rows are those of its dataset).
+    with the range prior, side by side (a card's own simulated rows are those of its dataset;
+    least squares' rows beside them are scored again, as the runtime's least squares now reads).
     The README's picture of the real frame shows least squares and every network."""
     dark = tuple(float(d) for d in default_sensor().dark_levels)
     paths = {name: shipped_model(Path(opts.out), name) for name in names}
@@ -531,10 +532,19 @@ def rescore_shipped(names: list[str], opts: argparse.Namespace) -> None:
                 "dataset": sim["dataset"],
                 "sim_test": {sp: _rows_of(r, name) for sp, r in sim["sim_test"].items()},
                 "hil_drive": _rows_of(sim["hil_drive"], name)}
+            # Least squares' rows beside the network's own follow the runtime's least squares; the
+            # network's rows stay those of its training run.
+            for sp, r in sim["sim_test"].items():
+                if sp in card.get("metrics_sim_test", {}):
+                    card["metrics_sim_test"][sp]["lsq"] = r["lsq"]
+            if "metrics_hil_drive" in card:
+                card["metrics_hil_drive"]["lsq"] = sim["hil_drive"]["lsq"]
         if "config" in card.get("training", {}):
             card["training"]["config"] = portable(card["training"]["config"])
         card_path.write_text(json.dumps(card, indent=1) + "\n")
         md = md_path.read_text()
+        if sim and "metrics_sim_test" in card:
+            md = card_markdown(card, card["metrics_sim_test"], name) + "\n"
         for heading in (RANGE_PRIOR_HEADING, REAL_LIDAR_HEADING):
             md = md[:md.index(heading)].rstrip() + "\n" if heading in md else md
         md += "\n" + range_prior_markdown(card) if "range_prior" in card else ""

@@ -427,6 +427,28 @@ def test_ship_writes_a_model_the_runtime_loads_with_a_card_that_states_its_metri
         lidar["realtime_stage2_int8"]["delta1"])  # the same file, scored again
     assert model.with_suffix(".md").read_text().startswith(before)
     assert (tmp_path / "docs" / "model_real_lidar.png").exists()
+    # With a simulated dataset beside it (--work), least squares' rows in the card and its tables
+    # follow the runtime's least squares; the network's own rows stay those of its training run.
+    import shutil
+
+    shutil.copytree(tiny_data, tmp_path / "work2" / "sim")
+    (tmp_path / "work2" / "sim" / "simulation.json").write_text(json.dumps({"simulator": "test"}))
+    stale = json.loads(model.with_suffix(".json").read_text())
+    day = stale["metrics_sim_test"]["test_day"]
+    day["lsq"] = {**day["lsq"], "rmse": 99.0}
+    stale["metrics_hil_drive"]["lsq"] = {**stale["metrics_hil_drive"]["lsq"], "rmse": 98.0}
+    model.with_suffix(".json").write_text(json.dumps(stale))
+    rescore_shipped(["realtime"], argparse.Namespace(**{**vars(opts), "work": tmp_path / "work2"}))
+    again = json.loads(model.with_suffix(".json").read_text())
+    for split in ("test_day", "test_night"):
+        now, then = again["metrics_sim_test"][split], card["metrics_sim_test"][split]
+        assert now["lsq"] == pytest.approx(then["lsq"])
+        assert now["realtime_stage2_int8"] == then["realtime_stage2_int8"]
+    assert again["metrics_hil_drive"]["lsq"]["rmse"] == pytest.approx(drive["lsq"]["rmse"])
+    md = model.with_suffix(".md").read_text()
+    assert "| 99.00 |" not in md and "| 98.00 |" not in md
+    assert f"| test_day | lsq | {card['metrics_sim_test']['test_day']['lsq']['rmse']:.2f} |" in md
+    assert md.count("## Real frames with lidar") == 1 and md.count("## Metrics") == 1
     # A model file that is not the one its card describes is refused.
     model.write_bytes(model.read_bytes() + b"\0")
     with pytest.raises(SystemExit, match="does not match its model card"):
