@@ -544,7 +544,7 @@ def rescore_shipped(names: list[str], opts: argparse.Namespace) -> None:
         card_path.write_text(json.dumps(card, indent=1) + "\n")
         md = md_path.read_text()
         if sim and "metrics_sim_test" in card:
-            md = card_markdown(card, card["metrics_sim_test"], name) + "\n"
+            md = card_markdown(card, card["metrics_sim_test"], name)
         for heading in (RANGE_PRIOR_HEADING, REAL_LIDAR_HEADING):
             md = md[:md.index(heading)].rstrip() + "\n" if heading in md else md
         md += "\n" + range_prior_markdown(card) if "range_prior" in card else ""
@@ -630,7 +630,13 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     full = " / ".join(str(s) for s in t["full_schedule_steps"])
     planned = " / ".join(str(s) for s in t["steps_planned_stage1_2_3"])
     caps = " / ".join(str(s) for s in t["minutes_cap_stages12_stage3"])
-    gpu = f" ({t['config']['gpu']})" if t["config"].get("gpu") else ""
+    # where it ran: the GPU, else the torch threads; and the learning-rate schedule
+    ran_on = f" ({t['config']['gpu']})" if t["config"].get("gpu") else ""
+    threads = int(t["config"].get("threads") or 0)
+    if not ran_on and threads > 0:
+        ran_on = f", {threads} torch thread{'s' if threads > 1 else ''}"
+    if t["config"].get("lr_decay", "none") == "cosine":
+        ran_on += ", each stage's rate falling to 0 by a cosine"
     p_dim = float(t["config"].get("p_dim_laser") or 0.0)
     dim = (f", the laser return weakened in places (a smooth random field, `--p_dim_laser`) on {p_dim:.0%}"
            " of them" if p_dim > 0 else "")
@@ -674,7 +680,7 @@ clipped to [{card['output']['min_depth_m']}, {card['output']['max_depth_m']}].
 {card['quantization']}.
 
 ## Training
-{t.get('schedule_text', SCHEDULE_TEXT['short'])}{gpu}: {steps} iterations of stages 1 / 2 / 3 (planned
+{t.get('schedule_text', SCHEDULE_TEXT['short'])}{ran_on}: {steps} iterations of stages 1 / 2 / 3 (planned
 {planned}, capped at {caps} minutes for stages 1+2 / 3), batch {t['batch']}, {t['crop'][0]}x{t['crop'][1]}
 crops of full-resolution frames (full height: the crop borders are the image's borders, so pixels
 without laser signal can be decided by position), Adam lr {t['lr']}, PatchGAN base width
