@@ -269,6 +269,7 @@ def test_a_graph_with_its_input_transform_quantised_is_cut_in_that_form_and_give
     from gatedepth.model_runtime import normalise
     from gatedepth_train.export import export_onnx
     from gatedepth_train.quantize import FrameReader, quantize_int8
+    from test_fast_graph import random_frame_set
 
     if shutil.which("gcc") is None:
         pytest.skip("no C compiler for libgdinput.so")
@@ -284,10 +285,7 @@ def test_a_graph_with_its_input_transform_quantised_is_cut_in_that_form_and_give
     native = NativeInput(read_tables(cut), dark, find_library())
     full = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
     part = ort.InferenceSession(rest, providers=["CPUExecutionProvider"])
-    rng = np.random.default_rng(5)
-    # black to saturated, smooth and noisy, 10-bit
-    noise = rng.normal(0, 1, (4, 64, 128)) * rng.integers(1, 400, (4, 1, 1))
-    fs = np.clip(rng.integers(0, 1024, (4, 1, 1)) + noise, 0, 1023).astype(np.uint16)
+    fs = random_frame_set((64, 128), seed=5)
     for ambient in (fs[3], None):
         want = full.run(None, {"slices": normalise(fs[:3], ambient, np.asarray(dark, np.float32))[None]})[0]
         got = part.run(None, {INPUT_NAME: native(fs[:3], ambient)[None]})[0]
