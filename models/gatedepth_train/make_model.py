@@ -71,6 +71,8 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
         cmd += ["--p_drop_ambient", str(variant["p_drop_ambient"])]
     if "p_dim_laser" in variant:  # share of frames whose laser return is weakened in places
         cmd += ["--p_dim_laser", str(variant["p_dim_laser"])]
+    if "p_ambient_gain" in variant:  # share of frames whose slices get unequal ambient gains
+        cmd += ["--p_ambient_gain", str(variant["p_ambient_gain"])]
     if variant.get("workers", 0) > 0:
         cmd += ["--workers", str(variant["workers"])]
     if variant.get("lr_decay", "none") != "none":  # each stage's rate falls to 0 by its end

@@ -32,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--p_dim_laser", type=float, default=0.0,
                    help="probability of weakening a frame's laser return by a smooth random field (0-1 "
                         "kept; frames with an ambient exposure), so that unlit regions occur at any range")
+    g.add_argument("--p_ambient_gain", type=float, default=0.0,
+                   help="probability of scaling each slice's ambient light by its own gain (0.85-1.05; "
+                        "frames with an ambient exposure): real slices collect ambient light unequally")
     g.add_argument("--workers", type=int, default=0,
                    help="data-loader worker processes (0: crops are cut in the training process); with "
                         "the frame cache, frames are decoded once before the workers start and shared")

@@ -29,7 +29,11 @@ SCHEDULES: dict[str, dict[str, dict]] = {
         # simulated delta1 (FP32, 6 test frames per split: day 92.3 -> 94.0, night 96.3 -> 96.5 %) but
         # also RMSE (8.9 -> 9.2, 7.8 -> 9.0 m), and lost on the real day frame (FP32 with the range
         # prior 85.4 -> 84.8 %, 7.73 -> 8.37 m; unlit pixels without the prior 43.5 -> 23.6 %): more
-        # simulated steps fit the simulator harder, so the schedule stops here.
+        # simulated steps fit the simulator harder, so the schedule stops here. Unequal ambient gains
+        # of the slices (`--p_ambient_gain 0.5`) are off: against a run of this recipe beside it they
+        # read the real day frame better (delta1 83.2 -> 86.7 %, RMSE 9.45 -> 7.63 m) but cost the
+        # simulated test split 3.0 / 3.5 points (day / night, with the range prior; 80-150 m 5-8
+        # points) and the HIL drive 1.9, beyond the 1 point allowed.
         "realtime": {"arch": "realtime", "width": 24, "crop": (720, 384), "batch": 4,
                      "steps": (2400, 1300, 0), "minutes": (92.0, 0.0), "lr": 4e-4, "disc_width": 16,
                      "p_drop_ambient": 0.5, "p_dim_laser": 0.5},

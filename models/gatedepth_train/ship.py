@@ -47,6 +47,7 @@ from gatedepth.visualize import colorize_depth, error_map, gray10, write_png
 from tqdm import tqdm
 
 from .datasets import read_ids
+from .datasets.gated_dataset import AMBIENT_GAIN_RANGE
 from .export import export_onnx, load_generator
 from .networks import GENERATORS
 from .quantize import FrameReader, quantize_int8
@@ -640,6 +641,11 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     p_dim = float(t["config"].get("p_dim_laser") or 0.0)
     dim = (f", the laser return weakened in places (a smooth random field, `--p_dim_laser`) on {p_dim:.0%}"
            " of them" if p_dim > 0 else "")
+    p_gain = float(t["config"].get("p_ambient_gain") or 0.0)
+    if p_gain > 0:
+        lo, hi = AMBIENT_GAIN_RANGE
+        dim += (f", each slice's ambient light scaled by its own gain ({lo}-{hi}, `--p_ambient_gain`) on "
+                f"{p_gain:.0%} of them")
     stage3 = (f"stage 3 on the unlabelled real frame `{t['real_frames_stage3']}`"
               if t["steps_planned_stage1_2_3"][2] > 0 else "no stage 3 (self-supervised on real frames)")
     gate_rows = [[s["delay_ns"], s["gate_width_ns"], s["pulse_width_ns"], s["pulse_count"]]

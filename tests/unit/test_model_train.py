@@ -141,6 +141,43 @@ def test_laser_dimming_weakens_only_the_laser_return_by_one_smooth_field_for_all
     assert np.allclose(x, normalise(slices, ambient, dark) * k, atol=1e-4)
 
 
+
+def test_unequal_ambient_gains_scale_each_slices_ambient_light_alone_and_keep_the_laser_return(tiny_data):
+    from gatedepth.model_runtime import normalise
+    from gatedepth_train.datasets.gated_dataset import AMBIENT_GAIN_RANGE, GatedDataset, unequal_ambient
+
+    dark = np.array([87.0, 70.0, 87.0, 87.0], dtype=np.float32)
+    rng = np.random.default_rng(5)
+    ambient = rng.integers(87, 400, (48, 80)).astype(np.uint16)
+    above_dark = ambient.astype(np.float32) - dark[3]
+    laser = np.array([300.0, 200.0, 100.0], dtype=np.float32)[:, None, None]
+    slices = (dark[:3, None, None] + above_dark + laser).astype(np.uint16)
+    out = unequal_ambient(slices, ambient, dark, np.random.default_rng(7))
+    lit = above_dark > 20  # where the gain is measurable
+    gains = [np.median((out[i] - dark[i] - laser[i])[lit] / above_dark[lit]) for i in range(3)]
+    lo, hi = AMBIENT_GAIN_RANGE
+    assert all(lo <= g <= hi for g in gains) and len({round(float(g), 4) for g in gains}) == 3
+    # One gain per slice, the same at every pixel: the laser return itself is untouched.
+    for i, g in enumerate(gains):
+        assert np.allclose(out[i], dark[i] + g * above_dark + laser[i], atol=1e-3)
+    # With the ambient exposure subtracted the network sees the laser return plus (g - 1) ambient.
+    x = normalise(out, ambient, dark)
+    assert np.allclose(x * 1023.0, laser + (np.array(gains)[:, None, None] - 1) * above_dark, atol=1e-2)
+    # Clipped at the 10-bit full scale.
+    bright = unequal_ambient(np.full((3, 4, 4), 1023, np.uint16), np.full((4, 4), 1000, np.uint16), dark,
+                             np.random.default_rng(1), gain_range=(1.04, 1.05))
+    assert bright.max() == 1023.0
+    # The dataset applies it only when asked: p 0 leaves a sample as normalise makes it, p 1 does not.
+    def sample(p_gain: float) -> torch.Tensor:
+        ds = GatedDataset(tiny_data, None, "dense", tuple(dark), augment=True, seed=3, p_drop_ambient=0.0,
+                          gain_jitter=0.0, p_ambient_gain=p_gain)
+        return ds[0]["x"]
+
+    raw, amb, _ = GatedDataset(tiny_data, None, "dense", tuple(dark)).load_raw(0)
+    plain = torch.from_numpy(normalise(raw, amb, dark))
+    as_made = [plain, plain.flip(-1)]  # the flip is drawn too
+    assert any(torch.allclose(sample(0.0), v) for v in as_made)
+    assert not any(torch.allclose(sample(1.0), v, atol=1e-3) for v in as_made)
 def test_sparse_targets_are_averaged_per_bin_and_empty_bins_masked():
     target = torch.zeros(1, 1, 4, 4)
     mask = torch.zeros(1, 1, 4, 4, dtype=torch.bool)

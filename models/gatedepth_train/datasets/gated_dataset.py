@@ -5,8 +5,9 @@ Read through :class:`gatedepth.dataset.Dataset`: slices, the optional ambient ex
 ``depth_hdl64_gated_compressed`` (lidar-like), splits. Frames without labels use target "none".
 
 Augmentations on top of the simulator's own randomisation, all of the kind a real camera shows:
-random crops, horizontal flips, signal gain jitter, and dropping the ambient exposure (then only
-the nominal dark level is subtracted, as the runtime does when no ambient frame is available).
+random crops, horizontal flips, signal gain jitter, weakening the laser return in places, unequal
+ambient gains of the slices, and dropping the ambient exposure (then only the nominal dark level is
+subtracted, as the runtime does when no ambient frame is available).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 from gatedepth.dataset import Dataset, DatasetError
-from gatedepth.model_runtime import normalise
+from gatedepth.model_runtime import FULL_SCALE_DN, normalise
 from torch.utils.data import Dataset as TorchDataset
 from tqdm import tqdm
 
@@ -27,6 +28,11 @@ from ..networks.generator import MAX_DEPTH_M
 TARGETS = ("dense", "sparse", "none")
 SATURATED_DN = 1020
 ILLUMINATED_DN = 20  # max - min over the slices below this carries no laser signal worth re-rendering
+# Each slice's share of the ambient light, drawn per slice from this range. The real slices do not
+# collect ambient light equally: on the dawn frame's sky, which returns no laser light, slice 1 reads
+# 0.96 of slice 0 and 0.94 of slice 2; on its flat road at 7-9 m slice 1 collects at most 0.88 of
+# slice 2's. The frames cannot pin the gains, so training covers the range instead of fixing one.
+AMBIENT_GAIN_RANGE = (0.85, 1.05)
 
 
 def read_ids(root: Path, split: str | None) -> list[str]:
@@ -59,11 +65,23 @@ def dim_laser(slices: np.ndarray, ambient: np.ndarray, dark: np.ndarray,
     return unlit + keep[None] * (slices.astype(np.float32) - unlit)
 
 
+def unequal_ambient(slices: np.ndarray, ambient: np.ndarray, dark: np.ndarray, rng: np.random.Generator,
+                    gain_range: tuple[float, float] = AMBIENT_GAIN_RANGE) -> np.ndarray:
+    """The slices with the ambient light in each scaled by its own random gain, the laser return
+    kept. Needs the ambient exposure, which says how much ambient light each slice holds (above its
+    dark level). Float32 DN, clipped to the 10-bit full scale."""
+    gains = rng.uniform(gain_range[0], gain_range[1], size=3).astype(np.float32)
+    dark_ambient = dark[3] if dark.size == 4 else dark[0]  # as in normalise
+    above_dark = ambient.astype(np.float32) - dark_ambient
+    out = slices.astype(np.float32) + (gains - 1.0)[:, None, None] * above_dark[None]
+    return np.clip(out, 0.0, FULL_SCALE_DN)
+
+
 class GatedDataset(TorchDataset):
     def __init__(self, root: Path, split: str | None, target: str, dark_levels: tuple[float, ...],
                  crop: tuple[int, int] | None = None, augment: bool = False, seed: int = 0,
                  p_drop_ambient: float = 0.3, gain_jitter: float = 0.15, cache_frames: bool = False,
-                 p_dim_laser: float = 0.0) -> None:
+                 p_dim_laser: float = 0.0, p_ambient_gain: float = 0.0) -> None:
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         self.root = Path(root)
@@ -76,6 +94,7 @@ class GatedDataset(TorchDataset):
         self.p_drop_ambient = p_drop_ambient
         self.gain_jitter = gain_jitter
         self.p_dim_laser = p_dim_laser
+        self.p_ambient_gain = p_ambient_gain
         self.rng = np.random.default_rng(seed)
         # Decoded frames kept in memory (uint16 slices, float16 depth: ~9 MB per 1280x720 frame):
         # decoding four PNGs and an npz costs more than a training step of the real-time net.
@@ -133,6 +152,10 @@ class GatedDataset(TorchDataset):
         dim = self.augment and ambient is not None and self.p_dim_laser > 0  # no draw when off
         if dim and self.rng.random() < self.p_dim_laser:
             slices = dim_laser(slices, ambient, self.dark, self.rng)
+        # after dimming, which takes what exceeds the equal ambient light for laser return
+        unequal = self.augment and ambient is not None and self.p_ambient_gain > 0  # no draw when off
+        if unequal and self.rng.random() < self.p_ambient_gain:
+            slices = unequal_ambient(slices, ambient, self.dark, self.rng)
         if self.augment and ambient is not None and self.rng.random() < self.p_drop_ambient:
             ambient = None
         x = normalise(slices, ambient, self.dark)
