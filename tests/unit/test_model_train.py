@@ -141,7 +141,6 @@ def test_laser_dimming_weakens_only_the_laser_return_by_one_smooth_field_for_all
     assert np.allclose(x, normalise(slices, ambient, dark) * k, atol=1e-4)
 
 
-
 def test_unequal_ambient_gains_scale_each_slices_ambient_light_alone_and_keep_the_laser_return(tiny_data):
     from gatedepth.model_runtime import normalise
     from gatedepth_train.datasets.gated_dataset import AMBIENT_GAIN_RANGE, GatedDataset, unequal_ambient
@@ -167,6 +166,7 @@ def test_unequal_ambient_gains_scale_each_slices_ambient_light_alone_and_keep_th
     bright = unequal_ambient(np.full((3, 4, 4), 1023, np.uint16), np.full((4, 4), 1000, np.uint16), dark,
                              np.random.default_rng(1), gain_range=(1.04, 1.05))
     assert bright.max() == 1023.0
+
     # The dataset applies it only when asked: p 0 leaves a sample as normalise makes it, p 1 does not.
     def sample(p_gain: float) -> torch.Tensor:
         ds = GatedDataset(tiny_data, None, "dense", tuple(dark), augment=True, seed=3, p_drop_ambient=0.0,
@@ -178,6 +178,8 @@ def test_unequal_ambient_gains_scale_each_slices_ambient_light_alone_and_keep_th
     as_made = [plain, plain.flip(-1)]  # the flip is drawn too
     assert any(torch.allclose(sample(0.0), v) for v in as_made)
     assert not any(torch.allclose(sample(1.0), v, atol=1e-3) for v in as_made)
+
+
 def test_sparse_targets_are_averaged_per_bin_and_empty_bins_masked():
     target = torch.zeros(1, 1, 4, 4)
     mask = torch.zeros(1, 1, 4, 4, dtype=torch.bool)
