@@ -55,6 +55,12 @@ class GateMismatchError(ModelError):
     """The frames' gate settings are not the ones the model was trained for."""
 
 
+def ambient_dark_level(dark: np.ndarray) -> float:
+    """The ambient exposure's dark level from dark levels of slices 0..2 and the ambient exposure
+    (a 3-vector: the ambient exposure shares slice 0's)."""
+    return float(dark[3] if dark.size == 4 else dark[0])
+
+
 def normalise(slices: np.ndarray, ambient: np.ndarray | None, dark_levels: np.ndarray) -> np.ndarray:
     """(3,H,W) uint16 slices -> (3,H,W) float32 network input.
 
@@ -76,7 +82,7 @@ def normalise(slices: np.ndarray, ambient: np.ndarray | None, dark_levels: np.nd
         a = np.asarray(ambient)
         if a.shape != s.shape[1:]:
             raise ValueError(f"ambient must be {s.shape[1:]} like the slices, got {a.shape}")
-        x -= np.subtract(a, dark[3] if dark.size == 4 else dark[0], dtype=np.float32)[None]
+        x -= np.subtract(a, np.float32(ambient_dark_level(dark)), dtype=np.float32)[None]
     x /= FULL_SCALE_DN
     return np.clip(x, -0.1, 1.0, out=x)
 

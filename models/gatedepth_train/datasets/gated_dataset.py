@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 from gatedepth.dataset import Dataset, DatasetError
-from gatedepth.model_runtime import FULL_SCALE_DN, normalise
+from gatedepth.model_runtime import FULL_SCALE_DN, ambient_dark_level, normalise
 from torch.utils.data import Dataset as TorchDataset
 from tqdm import tqdm
 
@@ -60,8 +60,7 @@ def dim_laser(slices: np.ndarray, ambient: np.ndarray, dark: np.ndarray,
     h, w = slices.shape[1:]
     grid = rng.random((int(rng.integers(3, 9)), int(rng.integers(4, 13))), dtype=np.float32)
     keep = np.clip(2.0 * cv2.resize(grid, (w, h), interpolation=cv2.INTER_LINEAR) - 0.5, 0.0, 1.0)
-    dark_ambient = dark[3] if dark.size == 4 else dark[0]  # as in normalise
-    unlit = dark[:3, None, None] + (ambient.astype(np.float32) - dark_ambient)[None]
+    unlit = dark[:3, None, None] + (ambient.astype(np.float32) - ambient_dark_level(dark))[None]
     return unlit + keep[None] * (slices.astype(np.float32) - unlit)
 
 
@@ -71,8 +70,7 @@ def unequal_ambient(slices: np.ndarray, ambient: np.ndarray, dark: np.ndarray, r
     kept. Needs the ambient exposure, which says how much ambient light each slice holds (above its
     dark level). Float32 DN, clipped to the 10-bit full scale."""
     gains = rng.uniform(gain_range[0], gain_range[1], size=3).astype(np.float32)
-    dark_ambient = dark[3] if dark.size == 4 else dark[0]  # as in normalise
-    above_dark = ambient.astype(np.float32) - dark_ambient
+    above_dark = ambient.astype(np.float32) - ambient_dark_level(dark)
     out = slices.astype(np.float32) + (gains - 1.0)[:, None, None] * above_dark[None]
     return np.clip(out, 0.0, FULL_SCALE_DN)
 
