@@ -73,6 +73,8 @@ def train_cmd(opts: argparse.Namespace, variant: dict, run_dir: Path, stages: st
         cmd += ["--p_dim_laser", str(variant["p_dim_laser"])]
     if "p_ambient_gain" in variant:  # share of frames whose slices get unequal ambient gains
         cmd += ["--p_ambient_gain", str(variant["p_ambient_gain"])]
+    if "ambient_gain_range" in variant:  # the range those gains are drawn from
+        cmd += ["--ambient_gain_range", *(str(g) for g in variant["ambient_gain_range"])]
     if variant.get("workers", 0) > 0:
         cmd += ["--workers", str(variant["workers"])]
     if variant.get("lr_decay", "none") != "none":  # each stage's rate falls to 0 by its end

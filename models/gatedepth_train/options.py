@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .datasets.gated_dataset import AMBIENT_GAIN_RANGE
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -33,8 +35,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="probability of weakening a frame's laser return by a smooth random field (0-1 "
                         "kept; frames with an ambient exposure), so that unlit regions occur at any range")
     g.add_argument("--p_ambient_gain", type=float, default=0.0,
-                   help="probability of scaling each slice's ambient light by its own gain (0.85-1.05; "
-                        "frames with an ambient exposure): real slices collect ambient light unequally")
+                   help="probability of scaling each slice's ambient light by its own gain, drawn from "
+                        "--ambient_gain_range (frames with an ambient exposure): real slices collect "
+                        "ambient light unequally")
+    g.add_argument("--ambient_gain_range", type=float, nargs=2, default=list(AMBIENT_GAIN_RANGE),
+                   metavar=("LO", "HI"),
+                   help="range the per-slice ambient gains of --p_ambient_gain are drawn from")
     g.add_argument("--workers", type=int, default=0,
                    help="data-loader worker processes (0: crops are cut in the training process); with "
                         "the frame cache, frames are decoded once before the workers start and shared")

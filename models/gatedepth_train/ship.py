@@ -643,7 +643,7 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
            " of them" if p_dim > 0 else "")
     p_gain = float(t["config"].get("p_ambient_gain") or 0.0)
     if p_gain > 0:
-        lo, hi = AMBIENT_GAIN_RANGE
+        lo, hi = t["config"].get("ambient_gain_range") or AMBIENT_GAIN_RANGE
         dim += (f", each slice's ambient light scaled by its own gain ({lo}-{hi}, `--p_ambient_gain`) on "
                 f"{p_gain:.0%} of them")
     stage3 = (f"stage 3 on the unlabelled real frame `{t['real_frames_stage3']}`"

@@ -133,7 +133,7 @@ class Trainer:
                           seed=o.seed * 1000 + salt * 100 + self.rank + self.step,
                           p_drop_ambient=o.p_drop_ambient, gain_jitter=o.gain_jitter,
                           cache_frames=not o.no_cache, p_dim_laser=o.p_dim_laser,
-                          p_ambient_gain=o.p_ambient_gain)
+                          p_ambient_gain=o.p_ambient_gain, ambient_gain_range=tuple(o.ambient_gain_range))
         sampler = DistributedSampler(ds, seed=o.seed + salt) if self.world > 1 else None
         gen = torch.Generator().manual_seed(o.seed + salt + self.step)
         sampler_ = sampler or RandomSampler(ds, replacement=True, num_samples=10**7, generator=gen)

@@ -168,9 +168,9 @@ def test_unequal_ambient_gains_scale_each_slices_ambient_light_alone_and_keep_th
     assert bright.max() == 1023.0
 
     # The dataset applies it only when asked: p 0 leaves a sample as normalise makes it, p 1 does not.
-    def sample(p_gain: float) -> torch.Tensor:
+    def sample(p_gain: float, gain_range: tuple[float, float] = AMBIENT_GAIN_RANGE) -> torch.Tensor:
         ds = GatedDataset(tiny_data, None, "dense", tuple(dark), augment=True, seed=3, p_drop_ambient=0.0,
-                          gain_jitter=0.0, p_ambient_gain=p_gain)
+                          gain_jitter=0.0, p_ambient_gain=p_gain, ambient_gain_range=gain_range)
         return ds[0]["x"]
 
     raw, amb, _ = GatedDataset(tiny_data, None, "dense", tuple(dark)).load_raw(0)
@@ -178,6 +178,13 @@ def test_unequal_ambient_gains_scale_each_slices_ambient_light_alone_and_keep_th
     as_made = [plain, plain.flip(-1)]  # the flip is drawn too
     assert any(torch.allclose(sample(0.0), v) for v in as_made)
     assert not any(torch.allclose(sample(1.0), v, atol=1e-3) for v in as_made)
+    # The dataset draws from the range it is given: gains of exactly 1 change nothing.
+    assert any(torch.allclose(sample(1.0, (1.0, 1.0)), v, atol=1e-5) for v in as_made)
+    with pytest.raises(ValueError, match="ambient_gain_range"):
+        GatedDataset(tiny_data, None, "dense", tuple(dark), ambient_gain_range=(1.05, 0.9))
+    assert parse(["--data_path", str(tiny_data), "--run_dir", str(tiny_data), "--ambient_gain_range", "0.92",
+                  "1.02"]).ambient_gain_range \
+        == [0.92, 1.02]
 
 
 def test_sparse_targets_are_averaged_per_bin_and_empty_bins_masked():

@@ -79,7 +79,8 @@ class GatedDataset(TorchDataset):
     def __init__(self, root: Path, split: str | None, target: str, dark_levels: tuple[float, ...],
                  crop: tuple[int, int] | None = None, augment: bool = False, seed: int = 0,
                  p_drop_ambient: float = 0.3, gain_jitter: float = 0.15, cache_frames: bool = False,
-                 p_dim_laser: float = 0.0, p_ambient_gain: float = 0.0) -> None:
+                 p_dim_laser: float = 0.0, p_ambient_gain: float = 0.0,
+                 ambient_gain_range: tuple[float, float] = AMBIENT_GAIN_RANGE) -> None:
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         self.root = Path(root)
@@ -93,6 +94,10 @@ class GatedDataset(TorchDataset):
         self.gain_jitter = gain_jitter
         self.p_dim_laser = p_dim_laser
         self.p_ambient_gain = p_ambient_gain
+        lo, hi = (float(g) for g in ambient_gain_range)
+        if not 0.0 < lo <= hi:
+            raise ValueError(f"ambient_gain_range must satisfy 0 < lo <= hi, got {ambient_gain_range}")
+        self.ambient_gain_range = (lo, hi)
         self.rng = np.random.default_rng(seed)
         # Decoded frames kept in memory (uint16 slices, float16 depth: ~9 MB per 1280x720 frame):
         # decoding four PNGs and an npz costs more than a training step of the real-time net.
@@ -153,7 +158,7 @@ class GatedDataset(TorchDataset):
         # after dimming, which takes what exceeds the equal ambient light for laser return
         unequal = self.augment and ambient is not None and self.p_ambient_gain > 0  # no draw when off
         if unequal and self.rng.random() < self.p_ambient_gain:
-            slices = unequal_ambient(slices, ambient, self.dark, self.rng)
+            slices = unequal_ambient(slices, ambient, self.dark, self.rng, self.ambient_gain_range)
         if self.augment and ambient is not None and self.rng.random() < self.p_drop_ambient:
             ambient = None
         x = normalise(slices, ambient, self.dark)
