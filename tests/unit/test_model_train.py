@@ -182,9 +182,9 @@ def test_unequal_ambient_gains_scale_each_slices_ambient_light_alone_and_keep_th
     assert any(torch.allclose(sample(1.0, (1.0, 1.0)), v, atol=1e-5) for v in as_made)
     with pytest.raises(ValueError, match="ambient_gain_range"):
         GatedDataset(tiny_data, None, "dense", tuple(dark), ambient_gain_range=(1.05, 0.9))
-    assert parse(["--data_path", str(tiny_data), "--run_dir", str(tiny_data), "--ambient_gain_range", "0.92",
-                  "1.02"]).ambient_gain_range \
-        == [0.92, 1.02]
+    opts = parse(["--data_path", str(tiny_data), "--run_dir", str(tiny_data),
+                  "--ambient_gain_range", "0.92", "1.02"])
+    assert opts.ambient_gain_range == [0.92, 1.02]
 
 
 def test_sparse_targets_are_averaged_per_bin_and_empty_bins_masked():
