@@ -18,6 +18,10 @@ SCHEDULES: dict[str, dict[str, dict]] = {
         # 912 / 494 steps) left it far from converged (validation delta1 81 %; simulated day frames
         # without the ambient exposure 81 % against the real-time network's 96 %), so it trains on
         # two threads (~2.1-2.5 s per step), alone, with each stage's rate falling to 0 by a cosine.
+        # Unequal ambient gains (`p_ambient_gain` 0.5, `ambient_gain_range` (0.92, 1.02)) read the
+        # real day frame at delta1 88.0 % against 85.0 % (RMSE 7.49 against 8.96 m) but cost the
+        # simulated test split 2.5 / 2.4 points (80-150 m without the exposure 11-24) and the HIL
+        # drive 3.8: off.
         "paper": {"arch": "paper", "width": 32, "crop": (720, 192), "batch": 2, "steps": (2000, 1000, 0),
                   "minutes": (95.0, 0.0), "lr": 4e-4, "disc_width": 16, "threads": 2, "lr_decay": "cosine",
                   "p_drop_ambient": 0.5, "p_dim_laser": 0.5},
