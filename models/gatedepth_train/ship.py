@@ -644,8 +644,8 @@ def card_markdown(card: dict, results: dict, name: str) -> str:
     p_gain = float(t["config"].get("p_ambient_gain") or 0.0)
     if p_gain > 0:
         lo, hi = t["config"].get("ambient_gain_range") or AMBIENT_GAIN_RANGE
-        dim += (f", each slice's ambient light scaled by its own gain ({lo}-{hi}, `--p_ambient_gain`) on "
-                f"{p_gain:.0%} of them")
+        dim += (f", each slice's ambient light scaled by its own gain ({lo}-{hi}, `--p_ambient_gain`, "
+                f"`--ambient_gain_range`) on {p_gain:.0%} of them")
     stage3 = (f"stage 3 on the unlabelled real frame `{t['real_frames_stage3']}`"
               if t["steps_planned_stage1_2_3"][2] > 0 else "no stage 3 (self-supervised on real frames)")
     gate_rows = [[s["delay_ns"], s["gate_width_ns"], s["pulse_width_ns"], s["pulse_count"]]
