@@ -28,10 +28,11 @@ from ..networks.generator import MAX_DEPTH_M
 TARGETS = ("dense", "sparse", "none")
 SATURATED_DN = 1020
 ILLUMINATED_DN = 20  # max - min over the slices below this carries no laser signal worth re-rendering
-# Each slice's share of the ambient light, drawn per slice from this range. The real slices do not
-# collect ambient light equally: on the real night frame's sky, which returns no laser light, slice 1
-# reads 0.96 of slice 0 and 0.94 of slice 2; on its flat road at 7-9 m slice 1 collects at most 0.88 of
-# slice 2's. The frames cannot pin the gains, so training covers the range instead of fixing one.
+# The default range each slice's share of the ambient light is drawn from (a run may name its own,
+# `--ambient_gain_range`). The real slices do not collect ambient light equally: on the real night
+# frame's sky, which returns no laser light, slice 1 reads 0.96 of slice 0 and 0.94 of slice 2; on its
+# flat road at 7-9 m slice 1 collects at most 0.88 of slice 2's. The frames cannot pin the gains, so
+# training covers a range instead of fixing one.
 AMBIENT_GAIN_RANGE = (0.85, 1.05)
 
 
